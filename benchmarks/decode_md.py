@@ -1,0 +1,63 @@
+"""How long the host side takes per MD frame: feed + next_event + conversion to a Scan.
+
+Builds one UST-10LX-sized frame (1081 steps, 3-character encoding, 17 data lines) with the
+device-side encoder, then decodes it many times with a long-lived parser and converter, as the
+driver does. Prints the median and p99 per frame in microseconds, then one JSON line.
+A script, not a test: timings depend on the machine.
+
+    .venv/bin/python benchmarks/decode_md.py [--frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+from drivers.hokuyo_models import MODELS
+from drivers.scip import NEED_DATA, ScanBlock, ScanConverter, ScipParser
+from drivers.scip_encode import encode_scan
+
+
+def main() -> None:
+    parser_args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser_args.add_argument("--frames", type=int, default=20000)
+    parser_args.add_argument("--warmup", type=int, default=500)
+    args = parser_args.parse_args()
+
+    params = MODELS["UST-10LX"]
+    rng = np.random.default_rng(0)
+    mm = rng.integers(20, 30000, params.step_count)
+    mm[::50] = 1  # a few error codes, as a real room has
+    frame = encode_scan("MD0000108001000", 123456, mm)
+    parser = ScipParser()
+    converter = ScanConverter(params, 0, 1080, 1)
+
+    samples = np.empty(args.frames, dtype=np.float64)
+    for i in range(args.warmup + args.frames):
+        start = time.perf_counter()
+        parser.feed(frame)
+        block = parser.next_event()
+        assert isinstance(block, ScanBlock)
+        scan = converter.to_scan(block, start, i)
+        assert parser.next_event() is NEED_DATA
+        elapsed = time.perf_counter() - start
+        if i >= args.warmup:
+            samples[i - args.warmup] = elapsed
+    assert np.array_equal(scan.valid, mm >= 20)
+
+    median_us = float(np.median(samples)) * 1e6
+    p99_us = float(np.percentile(samples, 99)) * 1e6
+    print(f"frame: {len(frame)} bytes, {params.step_count} steps, {args.frames} runs")
+    print(f"median {median_us:.1f} us/frame, p99 {p99_us:.1f} us/frame")
+    print(json.dumps({"benchmark": "decode_md", "frame_bytes": len(frame),
+                      "steps": params.step_count, "frames": args.frames,
+                      "median_us": round(median_us, 2), "p99_us": round(p99_us, 2),
+                      "python": platform.python_version(), "numpy": np.__version__}))
+
+
+if __name__ == "__main__":
+    main()

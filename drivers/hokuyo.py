@@ -1,0 +1,523 @@
+"""The Hokuyo lidar driver: one asyncio.Protocol feeding the SCIP codec, plus its supervisor.
+
+This module owns the port (opened by pyserial URL through `serial_asyncio_fast`, so a USB
+`/dev/ttyACM0`, a pty path and `socket://192.168.0.10:10940` share one code path), the order
+of the start-up commands, the matching of replies to requests, the stall watchdog and the
+reconnect policy. Wire bytes are `drivers.scip`'s business and are never parsed here; what
+the car does with a scan is the consumer's, which is why scans go to a callback and the
+consumer keeps only the newest.
+
+Two ways in:
+
+* `HokuyoSession.open(url)`: one start-up, then `next_scan()`; for `racecar check`.
+* `Hokuyo(url, on_scan=..., on_state=...).run()`: supervised streaming for the daemon. It
+  reports `LinkState.LOST` the moment scans stop (port closed, TCP reset, stall), then
+  reopens with exponential back-off until cancelled. On cancel it sends `QT` and closes.
+
+Start-up: `QT` (stops a stream left running; scans before its echo are discarded), `SCIP2.0`
+if the sensor answered in SCIP 1.1, `TM2` if it was left in time-adjust mode, `VV`, `PP`, `MD`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import enum
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import serial
+import serial_asyncio_fast
+
+from drivers.errors import (
+    DeviceInitError,
+    DeviceLostError,
+    DeviceTimeoutError,
+    DriverError,
+    ProtocolError,
+    StatusError,
+)
+from drivers.scip import (
+    LEGACY_OK,
+    LEGACY_REFUSED,
+    STATUS_OK,
+    STATUS_SCAN,
+    BadReply,
+    Event,
+    InfoReply,
+    NeedData,
+    ParserStats,
+    Reply,
+    ScanBlock,
+    ScanConverter,
+    ScipParser,
+    params_from_pp,
+)
+from drivers.scip_encode import request, request_scip2, request_stream, request_tm
+from drivers.types import LidarParams, Scan
+
+_LOGGER = logging.getLogger(__name__)
+
+DEFAULT_BAUDRATE = 115200  # RS-232 default of URG/UTM; ignored by USB CDC and TCP links
+STALL_PERIODS = 3.0  # scans missed in a row before the link counts as stalled
+_CLOSE_TIMEOUT_S = 1.0  # how long close() waits for the transport to report it is closed
+_STREAM_COMMAND = "MD"  # 3-character distances, no intensity: what the car needs
+_TM_MODE_STATUS = "0E"  # QT's answer while the sensor is in TM (time-adjust) mode
+
+
+class LinkState(enum.Enum):
+    """The supervised link, as `Hokuyo` reports it through `on_state`."""
+
+    CONNECTING = "connecting"  # opening the port and running the start-up sequence
+    STREAMING = "streaming"  # MD accepted; scans are being delivered
+    LOST = "lost"  # scans stopped (port closed, peer reset, stall, failed start-up)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StreamSettings:
+    """What to stream. Steps default to the whole field of view from PP (AMIN..AMAX)."""
+
+    cluster: int = 1  # adjacent steps merged per value (the sensor reports their minimum)
+    interval: int = 0  # scans skipped between transmitted scans
+    start_step: int | None = None
+    end_step: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class HokuyoCounters:
+    """What a driver has seen since it was created, over all its connections."""
+
+    good_frames: int = 0  # replies and scans that parsed cleanly
+    scans: int = 0  # scans delivered to the consumer
+    checksum_errors: int = 0
+    framing_errors: int = 0
+    resyncs: int = 0  # garbage skipped to reach a recognisable echo
+    overflows: int = 0
+    status_errors: int = 0
+    timeouts: int = 0  # unanswered commands and stalled streams
+    reopens: int = 0
+
+    def plus(self, stats: ParserStats) -> HokuyoCounters:
+        return dataclasses.replace(
+            self, good_frames=self.good_frames + stats.good,
+            checksum_errors=self.checksum_errors + stats.checksum_errors,
+            framing_errors=self.framing_errors + stats.framing_errors,
+            resyncs=self.resyncs + stats.resyncs, overflows=self.overflows + stats.overflows,
+            status_errors=self.status_errors + stats.status_errors)
+
+
+class _Link(asyncio.Protocol):
+    """One open port: the parser, the command awaiting its echo, the stream and its watchdog."""
+
+    def __init__(self, on_scan: Callable[[Scan], None], on_lost: Callable[[str], None],
+                 first_seq: int) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._on_scan = on_scan
+        self._on_lost = on_lost
+        self.parser = ScipParser()
+        self.next_seq = first_seq
+        self.scans = 0
+        self.timeouts = 0  # unanswered commands and stalls on this connection
+        self._transport: asyncio.Transport | None = None
+        self._pending: tuple[str, asyncio.Future[Event]] | None = None
+        self._converter: ScanConverter | None = None
+        self._made: asyncio.Future[None] = self._loop.create_future()
+        self._closed: asyncio.Future[None] = self._loop.create_future()
+        self._lost: asyncio.Future[str] = self._loop.create_future()
+        self._closing = False
+        self._stall_s = 0.0
+        self._deadline = 0.0
+        self._timer: asyncio.TimerHandle | None = None
+        self._last_status = ""
+
+    @classmethod
+    async def open(cls, url: str, baudrate: int, on_scan: Callable[[Scan], None],
+                   on_lost: Callable[[str], None], first_seq: int = 0) -> _Link:
+        link = cls(on_scan, on_lost, first_seq)
+        try:
+            await serial_asyncio_fast.create_serial_connection(
+                link._loop, lambda: link, url, baudrate=baudrate)
+        except (serial.SerialException, OSError) as err:
+            raise DeviceInitError(f"cannot open {url}: {err}") from err
+        await link._made  # the transport calls connection_made in a later loop iteration
+        return link
+
+    # asyncio.Protocol
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        self._transport = transport
+        self._made.set_result(None)
+
+    def data_received(self, data: bytes) -> None:
+        host_time_s = time.monotonic()
+        self.parser.feed(data)
+        while True:
+            event = self.parser.next_event()
+            if isinstance(event, NeedData):
+                return
+            self._dispatch(event, host_time_s, data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._transport = None
+        self._lose(f"port closed ({exc})" if exc else "port closed")
+        if not self._closed.done():
+            self._closed.set_result(None)
+
+    # events
+
+    def _dispatch(self, event: Event, host_time_s: float, chunk: bytes) -> None:
+        converter = self._converter
+        if (isinstance(event, ScanBlock) and event.status == STATUS_SCAN
+                and event.command == _STREAM_COMMAND
+                and converter is not None and converter.matches(event)):
+            self._deadline = self._loop.time() + self._stall_s
+            self._last_status = ""
+            scan = converter.to_scan(event, host_time_s, self.next_seq)
+            self.next_seq += 1
+            self.scans += 1
+            try:
+                self._on_scan(scan)
+            except Exception:  # a consumer bug must not take the link down
+                _LOGGER.exception("on_scan callback failed")
+            return
+        pending = self._pending
+        answers = pending is not None and event.echo == pending[0] and not pending[1].done()
+        if isinstance(event, BadReply):
+            if isinstance(event.error, StatusError):
+                self._last_status = event.error.status
+            if _LOGGER.isEnabledFor(logging.DEBUG):
+                _LOGGER.debug("bad reply: %s; last chunk %s", event.error, chunk.hex())
+            if answers:
+                assert pending is not None
+                pending[1].set_exception(event.error)
+        elif answers:
+            assert pending is not None
+            pending[1].set_result(event)
+        # Anything else is stale: scans before QT's echo, or replies nobody waits for.
+
+    def _lose(self, reason: str) -> None:
+        if self._lost.done():
+            return
+        self._lost.set_result(reason)
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._pending is not None and not self._pending[1].done():
+            self._pending[1].set_exception(DeviceLostError(reason))
+        if not self._closing:
+            self._on_lost(reason)
+
+    def _check_stall(self) -> None:
+        if self._loop.time() < self._deadline:  # a scan came meanwhile: sleep to the new deadline
+            self._timer = self._loop.call_at(self._deadline, self._check_stall)
+            return
+        self._timer = None
+        self.timeouts += 1
+        status = f" (last status {self._last_status!r})" if self._last_status else ""
+        self._lose(f"no scan for {self._stall_s:.3g} s{status}")
+
+    # commands
+
+    async def command(self, line: bytes, timeout_s: float) -> Event:
+        """Send one command and return the reply whose echo matches it."""
+        echo = line.rstrip(b"\n").decode("ascii")
+        if self._transport is None or self._lost.done():
+            raise DeviceLostError(f"link down, cannot send {echo!r}")
+        future: asyncio.Future[Event] = self._loop.create_future()
+        self._pending = (echo, future)
+        self._transport.write(line)
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await future
+        except TimeoutError as err:
+            self.timeouts += 1
+            raise DeviceTimeoutError(f"no answer to {echo!r} within {timeout_s:.3g} s") from err
+        finally:
+            self._pending = None
+
+    async def start(self, settings: StreamSettings,
+                    timeout_s: float) -> tuple[dict[str, str], LidarParams]:
+        """Stop any stream, leave SCIP 1.1 or TM mode, read VV and PP, start MD streaming."""
+        try:
+            await self._stop_stream(timeout_s)
+            version = await self.info("VV", timeout_s)
+            params = params_from_pp(await self.info("PP", timeout_s))
+            await self._start_stream(params, settings, timeout_s)
+        except ProtocolError as err:
+            raise DeviceInitError(f"start-up failed: {err}") from err
+        return version, params
+
+    async def info(self, command: str, timeout_s: float) -> dict[str, str]:
+        reply = await self.command(request(command), timeout_s)
+        if not isinstance(reply, InfoReply):
+            raise DeviceInitError(f"{command} answered {reply!r} instead of its key:value lines")
+        return dict(reply.info)
+
+    async def _stop_stream(self, timeout_s: float) -> None:
+        reply = await self._reply(request("QT"), timeout_s)
+        if reply.legacy and reply.status == LEGACY_REFUSED:
+            _LOGGER.info("sensor speaks SCIP 1.1; switching it to SCIP 2.0")
+            (await self._reply(request_scip2(), timeout_s)).expect(LEGACY_OK)
+            reply = await self._reply(request("QT"), timeout_s)
+        elif reply.status == _TM_MODE_STATUS:
+            _LOGGER.info("sensor was left in time-adjust mode; leaving it")
+            await self._reply(request_tm(2), timeout_s)
+            reply = await self._reply(request("QT"), timeout_s)
+        reply.expect(STATUS_OK)
+
+    async def _reply(self, line: bytes, timeout_s: float) -> Reply:
+        reply = await self.command(line, timeout_s)
+        if not isinstance(reply, Reply):
+            raise DeviceInitError(f"{line!r} got an unexpected reply {reply!r}")
+        return reply
+
+    async def _start_stream(self, params: LidarParams, settings: StreamSettings,
+                            timeout_s: float) -> None:
+        start = params.first_step if settings.start_step is None else settings.start_step
+        end = params.last_step if settings.end_step is None else settings.end_step
+        if not params.first_step <= start <= end <= params.last_step:
+            raise ValueError(f"steps {start}..{end} outside the sensor's "
+                             f"{params.first_step}..{params.last_step}")
+        # Ready before MD goes out: the first scan may arrive in the same read as the ack.
+        self._converter = ScanConverter(params, start, end, settings.cluster)
+        self._stall_s = STALL_PERIODS * params.scan_period_s * (settings.interval + 1)
+        try:
+            await self._reply(request_stream(_STREAM_COMMAND, start, end, settings.cluster,
+                                             interval=settings.interval), timeout_s)
+        except BaseException:
+            self._converter = None
+            raise
+
+    def watch(self, stall_s: float | None) -> None:
+        """Arm the stall watchdog: lost if no scan within `stall_s` (default 3 scan periods)."""
+        if stall_s is not None:
+            self._stall_s = stall_s
+        self._deadline = self._loop.time() + self._stall_s
+        self._timer = self._loop.call_at(self._deadline, self._check_stall)
+
+    async def wait_lost(self) -> str:
+        return await asyncio.shield(self._lost)
+
+    async def close(self) -> None:
+        """Send QT if the port is still up, close it and wait until it is closed."""
+        self._closing = True
+        self._lose("closed by the host")
+        transport = self._transport
+        if transport is None:
+            return
+        transport.write(request("QT"))
+        transport.close()
+        try:
+            async with asyncio.timeout(_CLOSE_TIMEOUT_S):
+                await asyncio.shield(self._closed)
+        except TimeoutError:
+            transport.abort()
+
+
+def _counters(base: HokuyoCounters, link: _Link | None) -> HokuyoCounters:
+    if link is None:
+        return base
+    return dataclasses.replace(base.plus(link.parser.stats), scans=base.scans + link.scans,
+                               timeouts=base.timeouts + link.timeouts)
+
+
+class _NextScan:
+    """The session's consumer: a one-scan slot, newest wins, and whoever awaits it."""
+
+    def __init__(self) -> None:
+        self._future: asyncio.Future[Scan] | None = None
+        self._newest: Scan | None = None
+        self._lost = ""
+
+    def put(self, scan: Scan) -> None:
+        if self._future is not None and not self._future.done():
+            self._future.set_result(scan)
+        else:
+            self._newest = scan
+
+    def fail(self, reason: str) -> None:
+        self._lost = reason
+        if self._future is not None and not self._future.done():
+            self._future.set_exception(DeviceLostError(reason))
+
+    async def get(self, timeout_s: float) -> Scan:
+        if self._newest is not None:
+            scan, self._newest = self._newest, None
+            return scan
+        if self._lost:
+            raise DeviceLostError(self._lost)
+        self._future = asyncio.get_running_loop().create_future()
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await self._future
+        except TimeoutError as err:
+            raise DeviceTimeoutError(f"no scan within {timeout_s:.3g} s") from err
+        finally:
+            self._future = None
+
+
+class HokuyoSession:
+    """One start-up and a running stream, for one-shot use: `async with await open(url) as s`.
+
+    `version` is the VV reply, `params` the PP reply; `next_scan()` waits for the next scan.
+    """
+
+    def __init__(self, link: _Link, scans: _NextScan, version: dict[str, str],
+                 params: LidarParams, answer_timeout_s: float) -> None:
+        self._link = link
+        self._scans = scans
+        self.version = version
+        self.params = params
+        self._answer_timeout_s = answer_timeout_s
+
+    @classmethod
+    async def open(cls, url: str, *, answer_timeout_s: float = 1.0,
+                   baudrate: int = DEFAULT_BAUDRATE,
+                   settings: StreamSettings = StreamSettings()) -> HokuyoSession:
+        """Open `url`, run the start-up sequence and start streaming.
+
+        Raises:
+            DeviceInitError: the port would not open, or the sensor answered wrongly.
+            DeviceTimeoutError: a start-up command got no answer in `answer_timeout_s`.
+            DeviceLostError: the port closed during start-up.
+        """
+        scans = _NextScan()
+        link = await _Link.open(url, baudrate, scans.put, scans.fail)
+        try:
+            version, params = await link.start(settings, answer_timeout_s)
+        except BaseException:
+            await link.close()
+            raise
+        return cls(link, scans, version, params, answer_timeout_s)
+
+    @property
+    def counters(self) -> HokuyoCounters:
+        return _counters(HokuyoCounters(), self._link)
+
+    async def next_scan(self, timeout_s: float | None = None) -> Scan:
+        """The newest scan not yet returned, else the next to arrive (older ones are dropped).
+
+        Raises DeviceTimeoutError after `timeout_s` (default: 3 scan periods plus the answer
+        timeout), DeviceLostError if the link goes down.
+        """
+        if timeout_s is None:
+            timeout_s = STALL_PERIODS * self.params.scan_period_s + self._answer_timeout_s
+        return await self._scans.get(timeout_s)
+
+    async def sensor_info(self) -> dict[str, str]:
+        """The II reply (laser state, motor speed, sensor time, health) as key -> value."""
+        return await self._link.info("II", self._answer_timeout_s)
+
+    async def close(self) -> None:
+        await self._link.close()
+
+    async def __aenter__(self) -> HokuyoSession:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+
+class Hokuyo:
+    """The supervised lidar for the daemon: streams forever, reconnecting, until cancelled.
+
+    Args:
+        url: pyserial URL of the sensor.
+        on_scan: called with every scan as it arrives, in the event loop; keep it short.
+        on_state: called with (state, reason) on every change, at the moment it happens.
+        stall_timeout_s: no scan for this long means LOST; default `stall_periods` scan
+            periods from PP (the daemon brakes sooner on its own; this decides when to reopen).
+        backoff_initial_s, backoff_max_s: reopen delays, doubled after each failed attempt.
+    """
+
+    def __init__(self, url: str, *, on_scan: Callable[[Scan], None],
+                 on_state: Callable[[LinkState, str], None] | None = None,
+                 settings: StreamSettings = StreamSettings(), baudrate: int = DEFAULT_BAUDRATE,
+                 answer_timeout_s: float = 1.0, stall_timeout_s: float | None = None,
+                 stall_periods: float = STALL_PERIODS,
+                 backoff_initial_s: float = 0.5, backoff_max_s: float = 30.0) -> None:
+        self._url = url
+        self._on_scan = on_scan
+        self._on_state = on_state
+        self._settings = settings
+        self._baudrate = baudrate
+        self._answer_timeout_s = answer_timeout_s
+        self._stall_timeout_s = stall_timeout_s
+        self._stall_periods = stall_periods
+        self._backoff_initial_s = backoff_initial_s
+        self._backoff_max_s = backoff_max_s
+        self._base = HokuyoCounters()
+        self._link: _Link | None = None
+        self.state = LinkState.LOST  # until run() starts
+        self.version: dict[str, str] = {}
+        self.params: LidarParams | None = None
+
+    @property
+    def counters(self) -> HokuyoCounters:
+        return _counters(self._base, self._link)
+
+    def _set_state(self, state: LinkState, reason: str) -> None:
+        if state is self.state:
+            return
+        self.state = state
+        if self._on_state is not None:
+            try:
+                self._on_state(state, reason)
+            except Exception:  # a consumer bug must not stop the supervisor
+                _LOGGER.exception("on_state callback failed")
+
+    def _link_lost(self, reason: str) -> None:
+        _LOGGER.debug("link lost: %s", reason)
+        self._set_state(LinkState.LOST, reason)
+
+    async def run(self) -> None:
+        """Stream until cancelled; on cancel, send QT if the link is up and close the port."""
+        backoff_s = self._backoff_initial_s
+        failures = 0  # failed attempts since scans last flowed: the first one is a WARNING
+        reason = "starting"
+        while True:
+            self._set_state(LinkState.CONNECTING, reason)
+            try:
+                link = await self._stream_once()
+                reason = await link.wait_lost()
+                _LOGGER.warning("lidar link lost: %s", reason)
+                # The loss opens a new reconnect cycle and was its WARNING: retries are DEBUG.
+                failures, backoff_s = 1, self._backoff_initial_s
+            except DriverError as err:
+                reason = str(err)
+                _LOGGER.log(logging.WARNING if failures == 0 else logging.DEBUG,
+                            "lidar at %s unavailable: %s", self._url, reason)
+                failures += 1
+                self._set_state(LinkState.LOST, reason)
+            finally:
+                await self._drop_link()
+            await asyncio.sleep(backoff_s)
+            backoff_s = min(backoff_s * 2.0, self._backoff_max_s)
+            self._base = dataclasses.replace(self._base, reopens=self._base.reopens + 1)
+
+    async def _stream_once(self) -> _Link:
+        link = self._link = await _Link.open(self._url, self._baudrate, self._on_scan,
+                                             self._link_lost, self._base.scans)
+        self.version, self.params = await link.start(self._settings, self._answer_timeout_s)
+        stall_s = self._stall_timeout_s
+        if stall_s is None:
+            stall_s = self._stall_periods * self.params.scan_period_s * (self._settings.interval + 1)
+        link.watch(stall_s)
+        _LOGGER.info("lidar %s streaming from %s", self.params.model, self._url)
+        self._set_state(LinkState.STREAMING, f"{self.params.model} at {self._url}")
+        return link
+
+    async def _drop_link(self) -> None:
+        link, self._link = self._link, None
+        if link is not None:
+            self._base = _counters(self._base, link)
+            await link.close()
+
+
+__all__ = [
+    "DEFAULT_BAUDRATE", "Hokuyo", "HokuyoCounters", "HokuyoSession", "LinkState",
+    "StreamSettings",
+]

@@ -1,0 +1,507 @@
+"""SCIP 2.0, the Hokuyo lidar protocol, as a pure codec: bytes in, typed events out.
+
+This module owns the receiving half of the wire format: the incremental reply parser, the
+checksum rule (6-bit sum + 0x30), the decoding of numbers, and the conversion of a decoded scan
+into a `drivers.types.Scan` in SI units. The sending half (request builders for the host, reply
+encoders for the emulated sensor) is `drivers.scip_encode`. It does no I/O, imports no asyncio
+or serial, knows no timeouts and never decides what to send next: that is `drivers.hokuyo`'s.
+
+A reply, as the sensor sends it (every line ends in LF; the host may also see CR or CR LF)::
+
+    +----------------------------+
+    | echo of the request        |  no checksum; MD/MS/ME: last 2 digits = scans remaining
+    | S S sum                    |  status: "00" accepted, "99" scan block, else an error
+    | T T T T sum                |  timestamp, 4 chars (24-bit ms)     -- scan replies only
+    | d d d ... (<= 64) sum      |  data lines: values cut every 64 chars, a value may
+    | d d ... sum                |  straddle two lines; strip sums, join, then decode
+    | KEY:value;sum              |  info lines (VV/PP/II): sum over "KEY:value", no ';'
+    | (empty line)               |  end of reply
+    +----------------------------+
+
+    sum = (sum of the line's bytes & 0x3F) + 0x30;  a number is 2/3/4 chars of 6 bits,
+    most significant first, each char = bits + 0x30.
+
+SCIP 1.1 replies (a URG-04LX after power-up) have a 1-character status without a sum: `0`
+accepts `SCIP2.0`, `E` refuses anything else. They are reported as `Reply(legacy=True)`.
+
+Errors are returned, not raised: `next_event()` returns `BadReply(error=...)` carrying a
+`ChecksumError`, `FramingError`, `StatusError` or `BufferOverflowError` for the bytes it had to
+drop, counts it in `stats`, and carries on with the following bytes, so a bad reply never costs
+the good ones behind it. Garbage glued in front of an echo is skipped by looking for a
+recognisable echo followed by a valid status line (counted in `stats.resyncs`). Any other
+exception escaping `feed()` or `next_event()` is a bug.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import re
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.errors import (
+    BufferOverflowError,
+    ChecksumError,
+    FramingError,
+    ProtocolError,
+    StatusError,
+)
+from drivers.types import LidarParams, Scan
+
+# The biggest legal reply (ME, 1081 steps x 6 chars + sums) is about 7 KiB; 64 KiB leaves room
+# for multi-echo replies and still bounds memory when the link delivers noise without LFs.
+MAX_REPLY_BYTES = 64 * 1024
+DATA_LINE_CHARS = 64  # SCIP 2.0 cuts encoded data into lines of at most 64 characters
+TIMER_MODULUS = 1 << 24  # the sensor's millisecond timer is 24 bits wide
+TAG_MAX_CHARS = 16  # longest string field the sensor accepts (else status 0G)
+STATUS_OK = "00"
+STATUS_SCAN = "99"  # status of every streamed scan block
+LEGACY_OK = "0"  # SCIP 1.1 status of an accepted command (`SCIP2.0`)
+LEGACY_REFUSED = "E"  # SCIP 1.1 answer to any SCIP 2.0 command, such as QT
+
+_ECHO_RE = re.compile(
+    r"(?P<cmd>SCIP2\.0|VV|PP|II|BM|QT|RS|RT|TM[012]|G[DSE]\d{10}|M[DSE]\d{13})"
+    r"(?P<tag>;[A-Za-z0-9 ._+@]{0,16})?$"
+)
+_DATA_ECHO_RE = re.compile(
+    r"(?P<cmd>[GM][DSE])(?P<start>\d{4})(?P<end>\d{4})(?P<cluster>\d{2})"
+    r"(?:(?P<interval>\d)(?P<scans>\d{2}))?(?P<tag>;.*)?"
+)
+_LINE_END_RE = re.compile(rb"[\r\n]")
+_INFO_COMMANDS = frozenset({"VV", "PP", "II"})
+# Characters per value: distances in MD/GD/ME/GE use 3, the MS/GS short form uses 2.
+_VALUE_CHARS = {"MD": 3, "GD": 3, "ME": 3, "GE": 3, "MS": 2, "GS": 2}
+_WITH_INTENSITY = frozenset({"ME", "GE"})
+_WEIGHTS = {w: (1 << (6 * np.arange(w - 1, -1, -1))).astype(np.uint32) for w in (2, 3, 4)}
+
+
+def checksum(data: bytes) -> int:
+    """The SCIP line sum of `data` as a byte value: (sum & 0x3F) + 0x30."""
+    return (sum(data) & 0x3F) + 0x30
+
+
+def decode_number(text: bytes) -> int:
+    """Decode one 2-, 3- or 4-character SCIP number; FramingError on a non-SCIP character."""
+    value = 0
+    for char in text:
+        bits = char - 0x30
+        if not 0 <= bits < 64:
+            raise FramingError(f"byte {char:#04x} is not a SCIP digit in {text!r}")
+        value = (value << 6) | bits
+    return value
+
+
+def decode_values(data: bytes, width: int) -> np.ndarray:
+    """Decode a run of `width`-character numbers in one vectorised step, as uint32."""
+    if len(data) % width:
+        raise FramingError(f"{len(data)} data characters do not split into {width}-char values")
+    digits = np.frombuffer(data, dtype=np.uint8) - np.uint8(0x30)  # wraps below 0x30 -> >= 64
+    if digits.size and int(digits.max()) >= 64:
+        raise FramingError("data holds a byte outside the SCIP digit range 0x30..0x6f")
+    return digits.reshape(-1, width).astype(np.uint32) @ _WEIGHTS[width]
+
+
+# --- events ----------------------------------------------------------------------------------
+
+
+class NeedData(enum.Enum):
+    """`next_event()` has no complete reply yet: feed more bytes."""
+
+    NEED_DATA = enum.auto()
+
+
+NEED_DATA = NeedData.NEED_DATA
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Reply:
+    """A reply without scan data: its echo, raw status and payload lines (sums stripped).
+
+    The meaning of a status depends on the command (BM `02` is "laser already on"), so it is
+    the caller's to judge; `expect()` turns a status outside the accepted set into an error.
+    """
+
+    echo: str
+    status: str
+    lines: tuple[str, ...] = ()
+    legacy: bool = False  # a SCIP 1.1 reply: 1-char status, no sums
+
+    def expect(self, *accepted: str) -> Reply:
+        """Return self if `status` is one of `accepted` (default `00`), else raise StatusError."""
+        if self.status not in (accepted or (STATUS_OK,)):
+            raise StatusError(f"{self.echo!r} answered status {self.status!r}", self.status)
+        return self
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class InfoReply:
+    """A VV, PP or II reply: `info` maps each `KEY` to its value text."""
+
+    echo: str
+    status: str
+    info: Mapping[str, str]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class ScanBlock:
+    """One scan from GD/GS/GE or MD/MS/ME, decoded to integers (mm, sensor ms)."""
+
+    echo: str
+    command: str
+    status: str
+    start: int
+    end: int
+    cluster: int
+    remaining: int | None  # MD/MS/ME: scans still to come (0 also means "unlimited")
+    timestamp_ms: int  # raw 24-bit sensor time
+    distances_mm: np.ndarray  # uint32, one per cluster; small values are error codes
+    intensities: np.ndarray | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BadReply:
+    """Bytes the parser had to drop, and why. `echo` is the echo line if one was readable."""
+
+    error: ProtocolError
+    echo: str = ""
+
+
+Event = Reply | InfoReply | ScanBlock | BadReply
+
+
+@dataclass(slots=True)
+class ParserStats:
+    """What the parser has seen since it was created; the driver copies these into its counters."""
+
+    good: int = 0
+    checksum_errors: int = 0
+    framing_errors: int = 0
+    status_errors: int = 0
+    overflows: int = 0
+    resyncs: int = 0
+
+
+# --- receive buffer --------------------------------------------------------------------------
+
+
+class LineBuffer:
+    """Bytes in, lines out, whatever the chunking; LF, CR and CR LF all end a line.
+
+    A CR LF pair must count as one line end even when the chunk boundary falls between the two
+    bytes, so after a CR the next LF is swallowed. Bytes without a line end never exceed `cap`:
+    past it the buffer is dropped and `overflowed` is set for the owner to report.
+    """
+
+    def __init__(self, cap: int = MAX_REPLY_BYTES) -> None:
+        self._buf = bytearray()
+        self._cap = cap
+        self._searched = 0  # bytes already known to hold no line end: never rescan them
+        self._skip_lf = False
+        self.overflowed = False
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    def feed(self, data: bytes) -> None:
+        self._buf += data
+        if len(self._buf) > self._cap and not _LINE_END_RE.search(self._buf, self._searched):
+            self._buf.clear()
+            self._searched = 0
+            self.overflowed = True
+
+    def next_line(self) -> bytes | None:
+        """The next line without its terminator, or None until one is complete."""
+        if self._skip_lf and self._buf:
+            self._skip_lf = False
+            if self._buf[0] == 0x0A:
+                del self._buf[:1]
+        found = _LINE_END_RE.search(self._buf, self._searched)
+        if found is None:
+            self._searched = len(self._buf)
+            return None
+        end = found.start()
+        line = bytes(self._buf[:end])
+        self._skip_lf = self._buf[end] == 0x0D
+        del self._buf[: end + 1]
+        self._searched = 0
+        return line
+
+    def clear(self) -> None:
+        self._buf.clear()
+        self._searched = 0
+        self._skip_lf = False
+
+
+# --- reply parser ----------------------------------------------------------------------------
+
+
+class ScipParser:
+    """Incremental SCIP reply parser: `feed(bytes)`, then `next_event()` until `NEED_DATA`.
+
+    Replies are gathered line by line up to the empty line that ends them, then parsed as a
+    whole; see the module docstring for the error policy.
+    """
+
+    def __init__(self, max_reply_bytes: int = MAX_REPLY_BYTES) -> None:
+        self._lines = LineBuffer(max_reply_bytes)
+        self._reply: list[bytes] = []
+        self._reply_bytes = 0
+        self._cap = max_reply_bytes
+        self._ready: deque[Event] = deque()
+        self.stats = ParserStats()
+
+    def feed(self, data: bytes) -> None:
+        """Buffer received bytes; never parses or raises."""
+        self._lines.feed(data)
+
+    def reset(self) -> None:
+        """Forget buffered bytes and half-read replies (after a reconnect); keep the stats."""
+        self._lines.clear()
+        self._reply.clear()
+        self._reply_bytes = 0
+        self._ready.clear()
+
+    def next_event(self) -> Event | NeedData:
+        """The next complete reply as an event, or `NEED_DATA`."""
+        while not self._ready:
+            if self._lines.overflowed:
+                self._lines.overflowed = False
+                self._drop_reply()
+                self._fail(BufferOverflowError(f"over {self._cap} bytes without a line end"))
+                continue
+            line = self._lines.next_line()
+            if line is None:
+                return NEED_DATA
+            if line:
+                self._reply.append(line)
+                self._reply_bytes += len(line) + 1
+                if self._reply_bytes > self._cap:
+                    self._drop_reply()
+                    self._fail(BufferOverflowError(f"reply over {self._cap} bytes"))
+            elif self._reply:  # an empty line ends a reply; extra empty lines are harmless
+                lines = self._reply
+                self._drop_reply()
+                self._parse(lines)
+        return self._ready.popleft()
+
+    def _drop_reply(self) -> None:
+        self._reply = []
+        self._reply_bytes = 0
+
+    def _fail(self, error: ProtocolError, echo: str = "") -> None:
+        if isinstance(error, ChecksumError):
+            self.stats.checksum_errors += 1
+        elif isinstance(error, StatusError):
+            self.stats.status_errors += 1
+        elif isinstance(error, BufferOverflowError):
+            self.stats.overflows += 1
+        else:
+            self.stats.framing_errors += 1
+        self._ready.append(BadReply(error=error, echo=echo))
+
+    def _parse(self, lines: list[bytes]) -> None:
+        try:
+            self._ready.append(_parse_reply(lines))
+            self.stats.good += 1
+            return
+        except StatusError as err:  # a well-formed reply: nothing to resynchronise
+            self._fail(err, lines[0].decode("ascii", "replace"))
+            return
+        except ProtocolError as err:
+            first_error = err
+        # Noise glued to the front of a reply: find a known echo ending a later line (or the
+        # tail of the first) that is followed by a valid status line, and parse from there.
+        for index, line in enumerate(lines[:-1]):
+            found = _ECHO_RE.search(line.decode("latin-1"), 1 if index == 0 else 0)
+            if found is None or not _is_status_line(lines[index + 1]):
+                continue
+            try:
+                event = _parse_reply([found.group().encode("ascii"), *lines[index + 1:]])
+            except ProtocolError:
+                continue
+            self.stats.resyncs += 1
+            self._fail(FramingError(
+                f"skipped {index + 1} garbled line(s) before {found.group()!r}"))
+            self._ready.append(event)
+            self.stats.good += 1
+            return
+        self._fail(first_error, lines[0].decode("ascii", "replace"))
+
+
+def _is_status_line(line: bytes) -> bool:
+    return ((len(line) == 3 and checksum(line[:2]) == line[2])
+            or line.decode("latin-1") in (LEGACY_OK, LEGACY_REFUSED))
+
+
+def _strip_sum(line: bytes) -> bytes:
+    """Check a data line's sum (over all but the last byte) and return the line without it."""
+    if len(line) < 2 or checksum(line[:-1]) != line[-1]:
+        raise ChecksumError(f"bad line sum in {line[:16]!r}")
+    return line[:-1]
+
+
+def _info_item(line: bytes) -> tuple[str, str]:
+    # The sum excludes the ';' (n-2); urg_c also accepts it included (n-1), so do we.
+    if (len(line) < 3 or line[-2] != 0x3B
+            or line[-1] not in (checksum(line[:-2]), checksum(line[:-1]))):
+        raise ChecksumError(f"bad info line {line[:24]!r}")
+    key, sep, value = line[:-2].decode("latin-1").partition(":")
+    if not sep:
+        raise FramingError(f"info line without ':' {line[:24]!r}")
+    return key, value
+
+
+def _parse_reply(lines: list[bytes]) -> Event:
+    if len(lines) < 2:
+        raise FramingError(f"reply without a status line: {lines[:1]!r}")
+    raw_echo, status_line, payload = lines[0], lines[1], lines[2:]
+    if not raw_echo.isascii() or not raw_echo.decode("ascii").isprintable():
+        raise FramingError(f"echo is not printable ASCII: {raw_echo[:24]!r}")
+    echo = raw_echo.decode("ascii")
+    if len(status_line) == 1:  # SCIP 1.1: one status character, no sum, lines unsummed
+        return Reply(echo=echo, status=chr(status_line[0]), legacy=True,
+                     lines=tuple(p.decode("latin-1") for p in payload))
+    if len(status_line) != 3:
+        raise FramingError(f"status line {status_line[:8]!r} is not 2 characters and a sum")
+    if checksum(status_line[:2]) != status_line[2]:
+        raise ChecksumError(f"bad status line sum in {status_line!r}")
+    status = status_line[:2].decode("latin-1")
+    command = echo[:2]
+    if command in _VALUE_CHARS:
+        return _parse_data_reply(echo, status, payload)
+    if status == STATUS_SCAN:
+        raise FramingError(f"status 99 on a reply to {echo!r}, which carries no scan")
+    if command in _INFO_COMMANDS and status == STATUS_OK:
+        return InfoReply(echo=echo, status=status, info=dict(map(_info_item, payload)))
+    return Reply(echo=echo, status=status,
+                 lines=tuple(_strip_sum(p).decode("latin-1") for p in payload))
+
+
+def _parse_data_reply(echo: str, status: str, payload: list[bytes]) -> Event:
+    if status not in (STATUS_OK, STATUS_SCAN):  # a refused request echoes however it was sent
+        raise StatusError(f"{echo!r} answered status {status!r}", status)
+    fields = _DATA_ECHO_RE.fullmatch(echo)
+    if fields is None:
+        raise FramingError(f"malformed data-command echo {echo!r}")
+    if not payload:
+        if status == STATUS_SCAN:
+            raise FramingError(f"scan block {echo!r} without timestamp or data")
+        return Reply(echo=echo, status=status)  # the MD/MS/ME acknowledgement
+    command = fields["cmd"]
+    start, end, cluster = int(fields["start"]), int(fields["end"]), int(fields["cluster"])
+    stamp = _strip_sum(payload[0])
+    if len(stamp) != 4:
+        raise FramingError(f"timestamp {stamp!r} is not 4 characters")
+    data = b"".join([_strip_sum(line) for line in payload[1:]])
+    width = _VALUE_CHARS[command]
+    values = decode_values(data, width)
+    per_step = 2 if command in _WITH_INTENSITY else 1
+    expected = math.ceil((end - start + 1) / max(cluster, 1))
+    if values.size != expected * per_step:
+        raise FramingError(f"{echo!r}: {values.size // per_step} values, expected {expected}")
+    scans = fields["scans"]
+    return ScanBlock(
+        echo=echo, command=command, status=status, start=start, end=end, cluster=cluster,
+        remaining=None if scans is None else int(scans),
+        timestamp_ms=decode_number(stamp),
+        distances_mm=values[::per_step] if per_step == 2 else values,
+        intensities=values[1::2] if per_step == 2 else None,
+    )
+
+
+# --- conversions to SI -----------------------------------------------------------------------
+
+
+def params_from_pp(info: Mapping[str, str]) -> LidarParams:
+    """LidarParams from a PP reply's info. FramingError names a missing or non-numeric key."""
+    numbers: dict[str, int] = {}
+    for key in ("DMIN", "DMAX", "ARES", "AMIN", "AMAX", "AFRT", "SCAN"):
+        if key not in info:
+            raise FramingError(f"PP reply lacks {key}")
+        text = info[key].strip()
+        if not text.isdigit():
+            raise FramingError(f"PP {key} is not a number: {text!r}")
+        numbers[key] = int(text)
+    if numbers["ARES"] == 0 or numbers["SCAN"] == 0 or numbers["AMAX"] < numbers["AMIN"]:
+        raise FramingError(f"PP values are inconsistent: {numbers}")
+    return LidarParams(
+        model=info.get("MODL", ""), range_min_m=numbers["DMIN"] / 1000.0,
+        range_max_m=numbers["DMAX"] / 1000.0, steps_per_rev=numbers["ARES"],
+        first_step=numbers["AMIN"], last_step=numbers["AMAX"], front_step=numbers["AFRT"],
+        scan_rpm=numbers["SCAN"],
+    )
+
+
+class TimestampUnwrapper:
+    """Turns the sensor's wrapping 24-bit ms timer into a monotonic count of milliseconds.
+
+    A step backwards of more than half the timer's range is a wrap; a smaller one (a repeated
+    or jittering timestamp) is passed through, never counted as a wrap.
+    """
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self._offset = 0
+
+    def unwrap(self, raw_ms: int) -> int:
+        if self._last is not None and self._last - raw_ms > TIMER_MODULUS // 2:
+            self._offset += TIMER_MODULUS
+        self._last = raw_ms
+        return raw_ms + self._offset
+
+
+@dataclass(slots=True)
+class ScanConverter:
+    """Turns ScanBlocks of one stream (fixed start, end, cluster) into `Scan`s in SI units.
+
+    The angle array is computed once, for the centre of each cluster, and shared read-only by
+    every Scan of the stream. Values below DMIN or above DMAX are error codes: `valid` is
+    False there and the range is NaN, so no error code can pass for a distance.
+    """
+
+    params: LidarParams
+    start: int
+    end: int
+    cluster: int
+    two_char: bool = False  # MS/GS: 12-bit values, so nothing above 4095 mm can be valid
+    angles_rad: np.ndarray = field(init=False)
+    _unwrapper: TimestampUnwrapper = field(init=False, default_factory=TimestampUnwrapper)
+    _dmin_mm: int = field(init=False)
+    _dmax_mm: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        size = max(self.cluster, 1)
+        first = np.arange(self.start, self.end + 1, size, dtype=np.float64)
+        last = np.minimum(first + size - 1, self.end)
+        angles = np.asarray(self.params.step_angle_rad((first + last) / 2.0), dtype=np.float64)
+        angles.flags.writeable = False
+        self.angles_rad = angles
+        self._dmin_mm = round(self.params.range_min_m * 1000.0)
+        dmax = round(self.params.range_max_m * 1000.0)
+        self._dmax_mm = min(dmax, 4095) if self.two_char else dmax
+
+    def matches(self, block: ScanBlock) -> bool:
+        # Cluster 0 and 1 both mean "one step per value".
+        return (block.start, block.end, max(block.cluster, 1)) == (
+            self.start, self.end, max(self.cluster, 1))
+
+    def to_scan(self, block: ScanBlock, host_time_s: float, seq: int) -> Scan:
+        """A Scan from `block`; FramingError if the block belongs to another stream."""
+        if not self.matches(block):
+            raise FramingError(f"scan {block.echo!r} does not match stream "
+                               f"{self.start}..{self.end}/{self.cluster}")
+        mm = block.distances_mm
+        valid = (mm >= self._dmin_mm) & (mm <= self._dmax_mm)
+        ranges = mm.astype(np.float32)
+        ranges *= np.float32(0.001)
+        ranges[~valid] = np.nan
+        return Scan(
+            ranges_m=ranges, angles_rad=self.angles_rad, valid=valid,
+            sensor_time_s=self._unwrapper.unwrap(block.timestamp_ms) / 1000.0,
+            host_time_s=host_time_s, seq=seq,
+            intensities=None if block.intensities is None else block.intensities.astype(np.float32),
+        )

@@ -1,0 +1,3 @@
+from racecar.cli import main
+
+raise SystemExit(main())

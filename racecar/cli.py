@@ -1,0 +1,64 @@
+"""The `racecar` command: one entry point, a subcommand per job.
+
+    racecar check [--config PATH | --emulated]   open both devices, print what they say, exit
+    racecar run [--config PATH]                   drive the car (the systemd service runs this)
+    racecar sim [SCENARIO.toml | --suite seed]    run the simulator (lock-step)
+
+Exit codes: 0 success, 1 a device could not be reached or answered wrongly, 2 a bad config or
+bad arguments. Errors are one line on stderr that names the device or the key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+EXIT_OK = 0
+EXIT_DEVICE = 1
+EXIT_CONFIG = 2
+
+# Where the car's config lives once installed, and the repo's copy for a checkout.
+SYSTEM_CONFIG = Path("/etc/racecar/config.toml")
+REPO_CONFIG = Path(__file__).resolve().parent.parent / "config.toml"
+
+
+def default_config_path() -> Path | None:
+    """The system config if there is one, else the repository's `config.toml`, else None."""
+    for path in (SYSTEM_CONFIG, REPO_CONFIG):
+        if path.is_file():
+            return path
+    return None
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    from racecar import check, daemon
+    from racecar.sim import cli as sim_cli
+
+    parser = argparse.ArgumentParser(prog="racecar", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output (repeat for more)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in (("check", check), ("run", daemon), ("sim", sim_cli)):
+        doc = (module.__doc__ or "").strip().splitlines()[0]
+        p = sub.add_parser(name, help=doc, description=module.__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(p)
+        p.set_defaults(run=module.run, log_level=getattr(module, "LOG_LEVEL", logging.WARNING))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    # Under systemd, journald adds the timestamps; so do we only when talking to a terminal.
+    fmt = "%(asctime)s %(levelname)s %(name)s: %(message)s" if sys.stderr.isatty() \
+        else "%(levelname)s %(name)s: %(message)s"
+    level = max(logging.DEBUG, args.log_level - 10 * args.verbose)
+    logging.basicConfig(level=level, format=fmt)
+    try:
+        return int(args.run(args))
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,506 @@
+"""The Hokuyo driver through real pyserial against the emulated Hokuyo, on a pseudo-terminal
+(PtyPort) and on loopback TCP (TcpPort, socket://). Timeouts are shrunk through constructor
+arguments; time bounds are functional ("told within the stall timeout + 0.5 s")."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import AsyncIterator, Callable, Coroutine
+from typing import Any
+
+import numpy as np
+import pytest
+import serial
+
+from drivers.emulated.hokuyo import EmulatedHokuyo, static_room
+from drivers.emulated.ports import PtyPort, TcpPort
+from drivers.errors import DeviceInitError, DeviceTimeoutError, StatusError
+from drivers.hokuyo import Hokuyo, HokuyoSession, LinkState, StreamSettings
+from drivers.hokuyo_models import MODELS
+from drivers.scip import (
+    BadReply,
+    Event,
+    InfoReply,
+    NeedData,
+    Reply,
+    ScanBlock,
+    ScipParser,
+    decode_number,
+)
+from drivers.types import Scan
+
+TRANSPORTS = ["pty", "tcp"]
+SLACK_S = 0.5  # generous scheduling slack for "at once"
+
+
+def run(coro: Coroutine[Any, Any, None], timeout_s: float = 10.0) -> None:
+    async def bounded() -> None:
+        async with asyncio.timeout(timeout_s):
+            await coro
+    asyncio.run(bounded())
+
+
+class Served:
+    """An emulated device on a pty or on TCP, with the cable-pull of each."""
+
+    def __init__(self, device: EmulatedHokuyo, kind: str) -> None:
+        self.kind = kind
+        self.pty = PtyPort(device) if kind == "pty" else None
+        self.tcp = TcpPort(device) if kind == "tcp" else None
+        self.url = ""
+
+    def unplug(self) -> None:
+        if self.pty is not None:
+            self.pty.unplug()
+        else:
+            assert self.tcp is not None
+            self.tcp.drop_client()
+
+    def replug(self) -> None:
+        if self.pty is not None:  # a TCP sensor keeps listening: nothing to do
+            self.pty.plug()
+
+
+@contextlib.asynccontextmanager
+async def served(device: EmulatedHokuyo, kind: str) -> AsyncIterator[Served]:
+    port = Served(device, kind)
+    if port.pty is not None:
+        port.url = port.pty.plug()
+        try:
+            yield port
+        finally:
+            port.pty.close()
+    else:
+        assert port.tcp is not None
+        port.url = await port.tcp.start()
+        try:
+            yield port
+        finally:
+            await port.tcp.close()
+
+
+class Recorder:
+    """Collects what the supervised driver reports, and lets a test wait for it."""
+
+    def __init__(self) -> None:
+        self.scans: list[Scan] = []
+        self.states: list[tuple[float, LinkState, str]] = []
+        self._changed = asyncio.Event()
+
+    def on_scan(self, scan: Scan) -> None:
+        self.scans.append(scan)
+        self._changed.set()
+
+    def on_state(self, state: LinkState, reason: str) -> None:
+        self.states.append((time.monotonic(), state, reason))
+        self._changed.set()
+
+    async def until(self, condition: Callable[[], bool], timeout_s: float = 3.0) -> None:
+        async with asyncio.timeout(timeout_s):
+            while not condition():
+                self._changed.clear()
+                await self._changed.wait()
+
+    def last_state(self) -> LinkState | None:
+        return self.states[-1][1] if self.states else None
+
+    async def scans_after(self, count: int) -> None:
+        target = len(self.scans) + count
+        await self.until(lambda: len(self.scans) >= target)
+
+
+async def eventually(condition: Callable[[], bool], timeout_s: float = 2.0) -> None:
+    """Poll `condition` (for what the device has seen, which signals nothing)."""
+    async with asyncio.timeout(timeout_s):
+        while not condition():
+            await asyncio.sleep(0.01)
+
+
+@contextlib.asynccontextmanager
+async def supervised(url: str, rec: Recorder, stall_timeout_s: float | None = 1.0,
+                     **kwargs: Any) -> AsyncIterator[Hokuyo]:
+    """Run a Hokuyo until the block ends. The stall timeout is 1 s unless a test asks for
+    another (None: the driver's default of 3 scan periods), so that a busy test machine
+    cannot fake a stall while several frames in a row are spoilt on purpose."""
+    lidar = Hokuyo(url, on_scan=rec.on_scan, on_state=rec.on_state, answer_timeout_s=0.5,
+                   stall_timeout_s=stall_timeout_s, backoff_initial_s=0.05, backoff_max_s=0.2,
+                   **kwargs)
+    task = asyncio.create_task(lidar.run())
+    try:
+        await rec.until(lambda: rec.last_state() is LinkState.STREAMING)
+        yield lidar
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def expected_mm(model: str) -> np.ndarray:
+    return np.rint(static_room(model)(0.0) * 1000.0)
+
+
+# --- start-up and streaming ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+@pytest.mark.parametrize("model", ["UST-10LX", "UTM-30LX"])
+def test_session_start_up_values_and_scans(kind: str, model: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo(model)
+        async with served(device, kind) as port:
+            async with await HokuyoSession.open(port.url, answer_timeout_s=0.5) as session:
+                assert session.params == MODELS[model]
+                assert session.version["PROD"] == model
+                assert session.version["PROT"] == "SCIP 2.0"
+                first = await session.next_scan()
+                start = time.monotonic()
+                stamps = [first.sensor_time_s]
+                for _ in range(20):
+                    scan = await session.next_scan()
+                    stamps.append(scan.sensor_time_s)
+                elapsed = time.monotonic() - start
+                assert (await session.sensor_info())["LASR"] == "ON"
+            await eventually(lambda: len(device.requests) == 6)  # the closing QT is in flight
+            assert device.requests == ["QT", "VV", "PP", "MD0000108001000", "II", "QT"]
+        period = MODELS[model].scan_period_s
+        assert 20 * period - SLACK_S < elapsed < 20 * period + SLACK_S
+        assert scan.seq == first.seq + 20
+        # Sensor times step by whole periods: one, or more if a busy loop made the emulator
+        # skip a rotation (as a real sensor keeps turning).
+        steps = np.diff(stamps) / period
+        np.testing.assert_allclose(steps, np.round(steps), atol=0.1)
+        assert np.median(steps) == pytest.approx(1.0, abs=0.1) and steps.min() > 0.9
+        assert scan.ranges_m.dtype == np.float32 and scan.ranges_m.size == 1081
+        np.testing.assert_allclose(scan.ranges_m * 1000.0, expected_mm(model), atol=0.01)
+        assert scan.valid.all()
+        assert np.degrees(scan.angles_rad[[0, 540, 1080]]).tolist() == pytest.approx(
+            [-135.0, 0.0, 135.0])
+        assert scan.angles_rad is first.angles_rad
+    run(main())
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_urg04lx_is_switched_from_scip11(kind: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("URG-04LX")
+        async with served(device, kind) as port:
+            settings = StreamSettings(cluster=2, start_step=300, end_step=468)
+            async with await HokuyoSession.open(port.url, settings=settings) as session:
+                assert session.params == MODELS["URG-04LX"]
+                scan = await session.next_scan()
+            assert device.requests[:6] == ["QT", "SCIP2.0", "QT", "VV", "PP", "MD0300046802000"]
+        assert scan.ranges_m.size == 85  # ceil(169 / 2)
+        mm = np.rint(static_room("URG-04LX")(0.0) * 1000.0)[300 - 44:469 - 44]
+        np.testing.assert_allclose(scan.ranges_m * 1000.0,
+                                   np.minimum.reduceat(mm, np.arange(0, 169, 2)), atol=0.01)
+    run(main())
+
+
+def test_stream_left_running_is_stopped_cleanly() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        async with served(device, "pty") as port:
+            # A previous program started a stream and died without QT.
+            raw = serial.serial_for_url(port.url, timeout=0)
+            raw.write(b"MD0000108001000\n")
+            raw.close()
+            await asyncio.sleep(0.3)  # scans pile up unread in the pty
+            async with await HokuyoSession.open(port.url, answer_timeout_s=0.5) as session:
+                scan = await session.next_scan()
+                assert session.counters.scans == 1
+            await eventually(lambda: len(device.requests) == 6)
+            assert device.requests == ["MD0000108001000", "QT", "VV", "PP", "MD0000108001000",
+                                       "QT"]
+        assert scan.valid.all()
+    run(main())
+
+
+def test_time_adjust_mode_left_on_is_left() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        async with served(device, "pty") as port:
+            raw = serial.serial_for_url(port.url, timeout=0)
+            raw.write(b"TM0\n")  # and exit without TM2
+            raw.close()
+            await asyncio.sleep(0.05)
+            async with await HokuyoSession.open(port.url) as session:
+                await session.next_scan()
+            assert device.requests[1:5] == ["QT", "TM2", "QT", "VV"]
+    run(main())
+
+
+def test_start_up_errors_name_what_went_wrong() -> None:
+    async def main() -> None:
+        with pytest.raises(DeviceInitError, match="/nonexistent/lidar"):
+            await HokuyoSession.open("/nonexistent/lidar")
+        async with served(asyncio.Protocol(), "pty") as port:  # type: ignore[arg-type]
+            with pytest.raises(DeviceTimeoutError, match="'QT'"):
+                await HokuyoSession.open(port.url, answer_timeout_s=0.2)
+    run(main())
+
+
+# --- faults ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_garbage_mid_stream_costs_no_intact_scan(kind: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX", seed=3)
+        rec = Recorder()
+        async with served(device, kind) as port, supervised(port.url, rec) as lidar:
+            await rec.scans_after(3)
+            for size in (1, 17, 200, 1000, 5000):
+                device.send_garbage(size)
+                await rec.scans_after(2)
+            device.stall()
+            await asyncio.sleep(0.15)  # let the last frames in flight arrive
+            sent_while_up = device.counters.scans
+            assert rec.last_state() is LinkState.STREAMING
+            assert len(rec.scans) == sent_while_up
+            assert lidar.counters.scans == sent_while_up
+            assert [s.seq for s in rec.scans] == list(range(sent_while_up))
+            assert lidar.counters.framing_errors + lidar.counters.checksum_errors > 0
+    run(main())
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_stall_is_reported_within_the_stall_timeout(kind: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, kind) as port, \
+                supervised(port.url, rec, stall_timeout_s=0.2) as lidar:
+            await rec.scans_after(3)
+            device.stall()
+            stalled_at = time.monotonic()
+            await rec.until(lambda: rec.last_state() is LinkState.LOST)
+            told_at, _, reason = rec.states[-1]
+            assert told_at - stalled_at < 0.2 + SLACK_S
+            assert "no scan" in reason
+            device.resume()
+            await rec.until(lambda: rec.last_state() is LinkState.STREAMING)
+            await rec.scans_after(3)
+            assert lidar.counters.timeouts == 1 and lidar.counters.reopens == 1
+    run(main())
+
+
+def test_default_stall_timeout_is_three_periods_and_names_the_status() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, "pty") as port, \
+                supervised(port.url, rec, stall_timeout_s=None):
+            await rec.scans_after(2)
+            device.inject_status("01", count=1000)  # laser malfunction, scan after scan
+            failed_at = time.monotonic()
+            await rec.until(lambda: rec.last_state() is LinkState.LOST)
+            told_at, _, reason = rec.states[-1]
+        assert told_at - failed_at < 3 * MODELS["UST-10LX"].scan_period_s + SLACK_S
+        assert "'01'" in reason
+    run(main())
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_unplug_is_reported_at_once_and_replug_resumes(kind: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, kind) as port, supervised(port.url, rec) as lidar:
+            await rec.scans_after(3)
+            pulled_at = time.monotonic()
+            port.unplug()
+            await rec.until(lambda: rec.last_state() is LinkState.LOST)
+            assert rec.states[-1][0] - pulled_at < SLACK_S
+            assert "port closed" in rec.states[-1][2]
+            await asyncio.sleep(0.3)  # a few failed reopens while unplugged (pty)
+            port.replug()
+            await rec.until(lambda: rec.last_state() is LinkState.STREAMING)
+            before = len(rec.scans)
+            await rec.scans_after(3)
+            assert rec.scans[before].seq == before  # numbering carries on across reconnects
+            assert lidar.counters.reopens >= 1
+    run(main())
+
+
+def test_cancel_sends_qt_and_closes() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, "pty") as port:
+            async with supervised(port.url, rec):
+                await rec.scans_after(2)
+            # The QT was written before the port closed; the device reads it a moment later.
+            await eventually(lambda: device.requests[-1] == "QT")
+            scans = device.counters.scans
+            await asyncio.sleep(0.1)
+            assert device.counters.scans == scans  # the stream has stopped
+    run(main())
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_bad_frames_are_counted_and_the_stream_goes_on(kind: str) -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, kind) as port, supervised(port.url, rec) as lidar:
+            await rec.scans_after(2)
+            device.bad_checksums(3)
+            await rec.scans_after(5)
+            assert lidar.counters.checksum_errors == 3
+            device.corrupt_frames(2)
+            await rec.scans_after(4)
+            assert lidar.counters.checksum_errors == 5
+            device.truncate_frames(1)
+            await rec.scans_after(4)
+            device.inject_status("0M", count=2)  # unstable: skipped, not fatal
+            await rec.scans_after(4)
+            device.stall()
+            await asyncio.sleep(0.15)  # let the frames in flight arrive
+            counters = lidar.counters
+            assert counters.status_errors == 2 and counters.resyncs == 1
+            assert device.counters.bad_checksums == 3 and device.counters.corrupted == 2
+            assert device.counters.truncated == 1 and device.counters.status_frames == 2
+            assert rec.last_state() is LinkState.STREAMING
+            assert len(rec.scans) == device.counters.scans - 6
+    run(main())
+
+
+def test_checksums_bad_for_a_while_then_good_again() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX")
+        rec = Recorder()
+        async with served(device, "pty") as port, \
+                supervised(port.url, rec, stall_timeout_s=1.0) as lidar:
+            await rec.scans_after(2)
+            device.bad_checksums(duration_s=0.2)
+            await asyncio.sleep(0.2)
+            await rec.scans_after(3)
+            assert lidar.counters.checksum_errors == device.counters.bad_checksums >= 4
+    run(main())
+
+
+async def settle(session: HokuyoSession) -> None:
+    """Skip the scans encoded before a fault was armed: one kept as the newest, one in flight."""
+    for _ in range(2):
+        await session.next_scan()
+
+
+def test_timer_wrap_frozen_timestamp_dropped_points_and_health() -> None:
+    async def main() -> None:
+        device = EmulatedHokuyo("UST-10LX", timer_start_ms=(1 << 24) - 60, seed=1)
+        async with served(device, "pty") as port, await HokuyoSession.open(port.url) as session:
+            times = [(await session.next_scan()).sensor_time_s for _ in range(6)]
+            assert np.all(np.diff(times) > 0) and times[-1] > (1 << 24) / 1000.0
+            device.freeze_timestamp()
+            await settle(session)
+            frozen = {(await session.next_scan()).sensor_time_s for _ in range(3)}
+            device.freeze_timestamp(False)
+            assert len(frozen) == 1
+            assert (await session.next_scan()).sensor_time_s > max(frozen)
+            device.drop_points(0.3)
+            await settle(session)
+            assert (await session.next_scan()).valid_fraction == pytest.approx(0.7, abs=0.06)
+            device.set_health("Laser malfunction.")
+            assert (await session.sensor_info())["STAT"] == "Laser malfunction."
+    run(main())
+
+
+# --- the emulated device alone, through an in-memory wire -------------------------------------
+
+
+class Wire(asyncio.Transport):
+    """Collects what the emulator sends."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.sent = bytearray()
+
+    def write(self, data: bytes | bytearray | memoryview) -> None:
+        self.sent += data
+
+
+def device_on_wire(model: str = "UST-10LX", **kwargs: Any) -> tuple[EmulatedHokuyo, Wire]:
+    device, wire = EmulatedHokuyo(model, **kwargs), Wire()
+    device.connection_made(wire)
+    return device, wire
+
+
+def answers(device: EmulatedHokuyo, wire: Wire, *commands: bytes) -> list[Event]:
+    for command in commands:
+        device.data_received(command)
+    parser = ScipParser()
+    parser.feed(bytes(wire.sent))
+    wire.sent.clear()
+    found = []
+    while not isinstance(event := parser.next_event(), NeedData):
+        found.append(event)
+    return found
+
+
+def statuses(device: EmulatedHokuyo, wire: Wire, *commands: bytes) -> list[str]:
+    """The raw status of each answer (refused data commands come as StatusErrors)."""
+    out = []
+    for event in answers(device, wire, *commands):
+        if isinstance(event, BadReply):
+            assert isinstance(event.error, StatusError), event
+            out.append(event.error.status)
+        else:
+            out.append(event.status)
+    return out
+
+
+def test_emulator_finite_stream_honours_cluster_interval_and_count() -> None:
+    async def main() -> None:
+        device, wire = device_on_wire()
+        period = device.params.scan_period_s
+        assert answers(device, wire, b"MD0000000502203;t\n") == [  # cluster 2, skip 2, 3 scans
+            Reply(echo="MD0000000502203;t", status="00")]
+        await eventually(lambda: device.counters.scans == 3)  # one rotation in 3: 0, 3, 6
+        scans = answers(device, wire)
+        assert [s.echo for s in scans] == [f"MD00000005022{n:02d};t" for n in (2, 1, 0)]
+        assert all(isinstance(s, ScanBlock) and s.distances_mm.size == 3 for s in scans)
+        stamps = [s.timestamp_ms for s in scans if isinstance(s, ScanBlock)]
+        rotations = np.diff(stamps) / (3 * period * 1000)  # more than 1 if the loop ran late
+        np.testing.assert_allclose(rotations, np.maximum(np.round(rotations), 1), atol=0.1)
+        (info,) = answers(device, wire, b"II\n")
+        assert isinstance(info, InfoReply) and info.info["LASR"] == "OFF"  # off after the last
+    run(main())
+
+
+def test_emulator_command_statuses() -> None:
+    async def main() -> None:
+        device, wire = device_on_wire()
+        assert statuses(device, wire, b"GD0000000400\n", b"BM\n", b"BM\n") == ["10", "00", "02"]
+        (scan,) = answers(device, wire, b"GD0000000400\r\n")
+        assert isinstance(scan, ScanBlock) and scan.status == "00" and scan.remaining is None
+        assert statuses(device, wire, b"QT\n", b"TM1\n", b"TM0\n", b"TM0\n", b"QT\n",
+                        b"TM2\n", b"TM2\n") == ["00", "04", "00", "02", "0E", "00", "03"]
+        assert statuses(device, wire, b"PP;" + b"x" * 17 + b"\n", b"PP;bad!\n", b"XX\n",
+                        b"MD0000200000000\n", b"MD0005000400000\n", b"MD\n",
+                        b"MD00000010\n") == ["0G", "0H", "0E", "04", "05", "0C", "0E"]
+        await asyncio.sleep(0.2)
+        assert statuses(device, wire, b"RS\n", b"TM0\n") == ["00", "00"]
+        (tm1,) = answers(device, wire, b"TM1\n")
+        assert isinstance(tm1, Reply) and decode_number(tm1.lines[0].encode()) < 50  # RS: 0
+    run(main())
+
+
+def test_emulator_two_char_and_intensity_streams() -> None:
+    async def main() -> None:
+        device, wire = device_on_wire("URG-04LX")
+        assert statuses(device, wire, b"MD0044072501000\n") == ["E"]  # SCIP 1.1 until told
+        assert statuses(device, wire, b"SCIP2.0\n", b"MS0384038700001\n",
+                        b"ME0384038700001\n") == ["0", "00", "00"]
+        await eventually(lambda: device.counters.scans == 1)
+        (scan,) = answers(device, wire)  # ME replaced MS
+        assert isinstance(scan, ScanBlock) and scan.command == "ME"
+        assert scan.intensities is not None and scan.intensities.tolist() == [1000] * 4
+        device.data_received(b"MS0384038700001\n")
+        await eventually(lambda: device.counters.scans == 2)
+        _ack, short = answers(device, wire)
+        assert isinstance(short, ScanBlock) and short.command == "MS"
+        expected = np.rint(static_room("URG-04LX")(0.0)[384 - 44:388 - 44] * 1000)
+        assert short.distances_mm.tolist() == expected.tolist()
+    run(main())
