@@ -1,0 +1,425 @@
+"""Load `config.toml` into frozen, typed dataclasses, validating every key on the way in.
+
+A section is a frozen dataclass whose fields are declared with `param(...)`: a default, an
+allowed range or set of choices, and a one-line description with the unit in the key's name
+(`desired_distance_m`, `front_cone_deg`). `parse_section` checks a TOML table against it:
+unknown keys, wrong types and out-of-range values are `ConfigError`s that name the dotted key,
+the value and what is allowed. Downstream code takes the dataclasses, never a dict.
+
+`schema()` lists every key with its type and bounds, so tests can generate a bad value for each
+key from the schema instead of hand-picking a few.
+
+This module only reads and checks; it knows nothing about devices or control.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import tomllib
+import typing
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from racecar.errors import ConfigError
+from racecar.presets import Preset, preset_values
+
+T = TypeVar("T")
+
+
+def param(default: Any, *, lo: float | None = None, hi: float | None = None,
+          doc: str = "") -> Any:
+    """Declare a config key: its default, inclusive numeric bounds and a description."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
+
+
+@dataclass(frozen=True, slots=True)
+class KeySpec:
+    """One key of the schema, as `schema()` reports it."""
+
+    key: str  # dotted, e.g. "lidar.port"
+    type: Any  # bool, int, float, str, an Enum class, or tuple[float, ...]
+    default: Any
+    lo: float | None
+    hi: float | None
+    doc: str
+
+
+def _fields(cls: type) -> Iterator[tuple[dataclasses.Field[Any], Any]]:
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        yield f, hints[f.name]
+
+
+def _is_section(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _check_value(key: str, tp: Any, value: Any, lo: float | None, hi: float | None) -> Any:
+    """Return `value` converted to `tp`, or raise ConfigError naming `key`."""
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        choices = [m.value for m in tp]
+        if value not in choices:
+            raise ConfigError(f"{key} = {value!r}: must be one of {', '.join(map(repr, choices))}")
+        return tp(value)
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        (item_tp, _ellipsis) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} = {value!r}: must be a list")
+        return tuple(_check_value(f"{key}[{i}]", item_tp, v, lo, hi) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} = {value!r}: must be true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} = {value!r}: must be a string")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} = {value!r}: must be an integer")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} = {value!r}: must be a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} = {value!r}: must be a finite number")
+    else:  # pragma: no cover - a schema bug, not bad input
+        raise TypeError(f"{key}: unsupported config type {tp!r}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{key} = {value!r}: must be between {lo} and {hi}")
+    return value
+
+
+def parse_section(cls: type[T], table: Mapping[str, Any], where: str = "") -> T:
+    """Build section `cls` from a TOML table; `where` is the dotted prefix used in errors."""
+    prefix = f"{where}." if where else ""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: must be a table")
+    specs = dict((f.name, (f, tp)) for f, tp in _fields(cls))
+    unknown = sorted(set(table) - set(specs))
+    if unknown:
+        raise ConfigError(f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(specs))})")
+    values: dict[str, Any] = {}
+    for name, value in table.items():
+        f, tp = specs[name]
+        if _is_section(tp):
+            values[name] = parse_section(tp, value, f"{prefix}{name}")
+        else:
+            values[name] = _check_value(f"{prefix}{name}", tp, value, f.metadata.get("lo"),
+                                        f.metadata.get("hi"))
+    return cls(**values)
+
+
+def schema(cls: type, where: str = "") -> Iterator[KeySpec]:
+    """Every key of `cls` (recursing into sections), with its type, default and bounds."""
+    prefix = f"{where}." if where else ""
+    for f, tp in _fields(cls):
+        if _is_section(tp):
+            yield from schema(tp, f"{prefix}{f.name}")
+        else:
+            yield KeySpec(f"{prefix}{f.name}", tp, f.default, f.metadata.get("lo"),
+                          f.metadata.get("hi"), f.metadata.get("doc", ""))
+
+
+# ---------------------------------------------------------------------------------------------
+# Sections
+
+
+@dataclass(frozen=True, slots=True)
+class LidarConfig:
+    """The Hokuyo: where it is and how patient to be with it."""
+
+    port: str = param("/dev/sensors/hokuyo",
+                      doc="pyserial URL: a device path, or socket://HOST:10940 for Ethernet")
+    baudrate: int = param(115200, lo=1200, hi=3_000_000,
+                          doc="bit rate for RS-232 models; ignored by USB and Ethernet")
+    answer_timeout_s: float = param(1.0, lo=0.01, hi=30.0,
+                                    doc="longest wait for a reply to one command")
+    stall_timeout_scans: float = param(10.0, lo=1.0, hi=400.0,
+                                       doc="reopen the sensor after this many periods without a scan")
+    reopen_backoff_max_s: float = param(2.0, lo=0.01, hi=60.0,
+                                        doc="longest wait between attempts to reopen a lost port")
+
+
+@dataclass(frozen=True, slots=True)
+class VescConfig:
+    """The VESC: where it is and how often to ask it for telemetry."""
+
+    port: str = param("/dev/sensors/vesc", doc="pyserial URL of the VESC's USB or UART port")
+    baudrate: int = param(115200, lo=1200, hi=3_000_000,
+                          doc="bit rate for a UART link; ignored by USB")
+    answer_timeout_s: float = param(0.5, lo=0.01, hi=30.0,
+                                    doc="longest wait for a reply to one request")
+    telemetry_rate_hz: float = param(50.0, lo=1.0, hi=500.0,
+                                     doc="how often GET_VALUES is polled")
+    telemetry_timeout_s: float = param(0.1, lo=0.01, hi=10.0,
+                                       doc="telemetry older than this is stale")
+    reopen_backoff_max_s: float = param(2.0, lo=0.01, hi=60.0,
+                                        doc="longest wait between attempts to reopen a lost port")
+
+
+class DriveMode(str, enum.Enum):
+    WALL_FOLLOW = "wall_follow"  # the wall follower steers and sets the speed
+    STRAIGHT = "straight"  # constant speed, steering zero: the seed's safety experiments
+
+
+class FollowSide(str, enum.Enum):
+    LEFT = "left"
+    RIGHT = "right"
+
+
+class FitMethod(str, enum.Enum):
+    OLS = "ols"  # ordinary least squares, y on x (the seed's regression)
+    TLS = "tls"  # total least squares: perpendicular distances, any orientation
+
+
+class SafetyMethod(str, enum.Enum):
+    CONES = "cones"  # the seed's front and side cones
+    FOOTPRINT = "footprint"  # the car's rectangle swept along the commanded arc
+
+
+class StoppingModel(str, enum.Enum):
+    SEED = "seed"  # 0.33 s x v up to 1.5 m/s, 0.85 m above
+    PHYSICAL = "physical"  # reaction time x v + v^2 / (2 a_brake)
+
+
+class SpeedSource(str, enum.Enum):
+    COMMAND = "command"  # the desired command's speed (the seed's "last drive command")
+    MAX_MEASURED = "max_measured"  # the larger of that and the VESC's measured speed
+
+
+class ActuationMode(str, enum.Enum):
+    DUTY = "duty"  # duty = calibrated duty per m/s x speed (optionally a PI on measured speed)
+    ERPM = "erpm"  # the VESC's speed loop: ERPM = gain x speed + offset
+
+
+@dataclass(frozen=True, slots=True)
+class DriveConfig:
+    """What the car is asked to do: the task, not the controller (no preset touches these)."""
+
+    mode: DriveMode = param(DriveMode.WALL_FOLLOW, doc="wall_follow, or straight at speed_mps")
+    side: FollowSide = param(FollowSide.LEFT, doc="the wall to follow")
+    speed_mps: float = param(1.0, lo=0.0, hi=5.0,
+                             doc="cruise speed (the pipeline never backs up on its own)")
+    desired_distance_m: float = param(0.5, lo=0.1, hi=3.0,
+                                      doc="distance from the lidar to the wall to hold")
+
+
+@dataclass(frozen=True, slots=True)
+class WallFollowConfig:
+    """Scan slicing and the wall fit (report section 2.1.1-2.1.2)."""
+
+    corner_factor: float = param(4.0, lo=0.5, hi=10.0,
+                                 doc="corner when the front median < factor x desired distance")
+    keep_fraction: float = param(0.8, lo=0.05, hi=1.0,
+                                 doc="proportion of the chosen points kept, closest first")
+    fit: FitMethod = param(FitMethod.TLS, doc="ols (the seed's y-on-x) or tls (orientation-free)")
+    lookahead_m: float = param(0.7, lo=0.0, hi=5.0,
+                               doc="steer on the wall distance this far ahead; 0 = at the lidar")
+
+
+@dataclass(frozen=True, slots=True)
+class PidConfig:
+    """The PID from wall distance error to steering (report section 2.1.3) and its repairs."""
+
+    kp: float = param(1.0, lo=0.0, hi=20.0, doc="rad of steering per m of error")
+    ki: float = param(0.1, lo=0.0, hi=20.0, doc="rad per m s of integrated error")
+    kd: float = param(0.03, lo=0.0, hi=5.0, doc="rad per m/s of error rate")
+    dt_from_scan: bool = param(True, doc="dt from scan timestamps; false = assumed_dt_s always")
+    assumed_dt_s: float = param(0.025, lo=0.001, hi=1.0,
+                                doc="the step the seed assumes: one scan at 40 Hz")
+    max_dt_s: float = param(0.2, lo=0.001, hi=5.0,
+                            doc="a longer gap between scans: no integration, derivative restarts")
+    clamp_integral: bool = param(True, doc="clamp the integral to +-integral_limit_m_s")
+    integral_limit_m_s: float = param(0.5, lo=0.0, hi=100.0, doc="integral clamp, m s")
+    reset_on_mode_change: bool = param(True, doc="reset after a gate hold or a lost wall")
+    derivative_on_measurement: bool = param(True,
+                                            doc="differentiate the distance, not the error")
+    derivative_filter_s: float = param(0.05, lo=0.0, hi=5.0,
+                                       doc="time constant of the derivative filter; 0 = none")
+    limit_output: bool = param(True, doc="clip the output to the achievable steering range")
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedConfig:
+    """Speed adaptation of the wall follower: never above drive.speed_mps."""
+
+    adaptive: bool = param(True, doc="slow for turns and obstacles ahead; false = constant")
+    min_speed_mps: float = param(0.3, lo=0.0, hi=5.0,
+                                 doc="adaptation never goes below this (VESC min ERPM ~0.2 m/s)")
+    max_lateral_accel_mps2: float = param(3.0, lo=0.1, hi=20.0,
+                                          doc="v <= sqrt(a x turn radius); half of 6 m/s^2 grip")
+    approach_decel_mps2: float = param(1.5, lo=0.1, hi=20.0,
+                                       doc="v <= sqrt(2 a (free distance ahead - standoff))")
+    approach_standoff_m: float = param(0.5, lo=0.0, hi=5.0,
+                                       doc="free distance ahead of the bumper kept at the end")
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """The gate (report section 2.2) and its repairs."""
+
+    method: SafetyMethod = param(SafetyMethod.FOOTPRINT, doc="cones or footprint")
+    stopping_model: StoppingModel = param(StoppingModel.PHYSICAL, doc="seed or physical")
+    speed_source: SpeedSource = param(SpeedSource.MAX_MEASURED, doc="command or max_measured")
+    front_cone_deg: float = param(30.0, lo=1.0, hi=180.0, doc="full width of the front cone")
+    side_cone_inner_deg: float = param(20.0, lo=0.0, hi=180.0,
+                                       doc="side cones start this far from straight ahead")
+    side_cone_outer_deg: float = param(40.0, lo=0.0, hi=180.0, doc="and end this far")
+    cone_lowest_fraction: float = param(0.25, lo=0.01, hi=1.0,
+                                        doc="per cone, the median of this lowest fraction")
+    front_min_distance_m: float = param(0.25, lo=0.0, hi=5.0,
+                                        doc="front: stop when nearest - stopping <= this")
+    side_min_distance_m: float = param(0.18, lo=0.0, hi=5.0,
+                                       doc="sides: stop when nearest - stopping <= this")
+    side_stop_front_below_m: float = param(0.8, lo=0.0, hi=10.0,
+                                           doc="a side stop only while the front is nearer")
+    seed_stop_time_s: float = param(0.33, lo=0.0, hi=5.0,
+                                    doc="seed model: stopping distance = this x v ...")
+    seed_stop_speed_mps: float = param(1.5, lo=0.0, hi=10.0, doc="... up to this speed ...")
+    seed_stop_flat_m: float = param(0.85, lo=0.0, hi=10.0, doc="... and this above it")
+    scan_period_s: float = param(0.025, lo=0.0, hi=1.0,
+                                 doc="physical model: worst wait for the scan that sees it")
+    processing_delay_s: float = param(0.005, lo=0.0, hi=1.0, doc="scan to command")
+    actuation_delay_s: float = param(0.03, lo=0.0, hi=1.0, doc="command to braking torque")
+    brake_decel_mps2: float = param(5.0, lo=0.5, hi=20.0,
+                                    doc="braking deceleration: 6 m/s^2 grip with a 1.2 margin")
+    footprint_margin_m: float = param(0.04, lo=0.0, hi=1.0,
+                                      doc="cushion at the car's sides and rear (the seed's 0.04)")
+    footprint_front_margin_m: float = param(0.04, lo=0.0, hi=1.0,
+                                            doc="cushion ahead of the bumper (see config.toml)")
+    latch: bool = param(True, doc="a stop holds until the path has been clear release_clear_s")
+    release_clear_s: float = param(0.3, lo=0.0, hi=10.0, doc="clear time needed to release")
+    release_margin_m: float = param(0.1, lo=0.0, hi=2.0,
+                                    doc="hysteresis: release needs this much extra clearance")
+    min_valid_fraction: float = param(0.25, lo=0.0, hi=1.0,
+                                      doc="fewer usable beams where the gate looks: stop")
+
+
+@dataclass(frozen=True, slots=True)
+class CarConfig:
+    """The car's geometry, measured from the lidar (x forward, y left)."""
+
+    front_m: float = param(0.21, lo=0.0, hi=2.0, doc="front bumper ahead of the lidar (report)")
+    rear_m: float = param(0.34, lo=0.0, hi=2.0, doc="rear bumper behind the lidar (estimate)")
+    half_width_m: float = param(0.14, lo=0.01, hi=1.0,
+                                doc="outside of a front tyre from the centre line (report)")
+    wheelbase_m: float = param(0.325, lo=0.05, hi=2.0, doc="front to rear axle")
+    rear_axle_m: float = param(0.27, lo=0.0, hi=2.0,
+                               doc="rear axle behind the lidar (estimate: measure the car)")
+    max_steering_deg: float = param(19.5, lo=1.0, hi=45.0,
+                                    doc="steering limit either way (0.34 rad, F1TENTH)")
+
+
+@dataclass(frozen=True, slots=True)
+class ActuationConfig:
+    """DriveCommand to VESC units (protocols section 2.7-2.8); gains and limits of this car."""
+
+    mode: ActuationMode = param(ActuationMode.DUTY, doc="duty (the design card's) or erpm")
+    duty_per_mps: float = param(0.06, lo=0.0, hi=1.0,
+                                doc="calibrated duty for 1 m/s (3500 kV, 2 pole pairs, 11.1 V)")
+    max_duty: float = param(0.3, lo=0.0, hi=0.95, doc="duty limit either way")
+    speed_pi: bool = param(False, doc="duty mode: PI on the measured speed around the feed-forward")
+    speed_kp: float = param(0.02, lo=0.0, hi=1.0, doc="duty per m/s of speed error")
+    speed_ki: float = param(0.05, lo=0.0, hi=10.0, doc="duty per m of integrated speed error")
+    speed_integral_limit_m: float = param(1.0, lo=0.0, hi=100.0, doc="PI integral clamp, m")
+    speed_to_erpm_gain: float = param(4614.0, lo=-1e6, hi=1e6, doc="ERPM per m/s")
+    speed_to_erpm_offset: float = param(0.0, lo=-1e5, hi=1e5, doc="ERPM at 0 m/s")
+    max_erpm: float = param(23250.0, lo=0.0, hi=1e6, doc="ERPM limit either way")
+    steering_to_servo_gain: float = param(-1.2135, lo=-100.0, hi=100.0, doc="servo per rad")
+    steering_to_servo_offset: float = param(0.5304, lo=0.0, hi=1.0, doc="servo at 0 rad")
+    servo_min: float = param(0.15, lo=0.0, hi=1.0, doc="lowest servo position")
+    servo_max: float = param(0.85, lo=0.0, hi=1.0, doc="highest servo position")
+    brake_current_a: float = param(30.0, lo=0.0, hi=200.0,
+                                   doc="brake current for stops: ~6 m/s^2 on a 3.5 kg car")
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """`racecar run`: when the inputs are healthy enough to drive, and how the VESC is fed."""
+
+    stale_scan_periods: float = param(3.0, lo=1.0, hi=40.0,
+                                      doc="brake after this many scan periods without a healthy scan")
+    min_valid_fraction: float = param(0.2, lo=0.0, hi=1.0,
+                                      doc="a scan with fewer valid beams than this is unhealthy")
+    healthy_scans_to_arm: int = param(10, lo=1, hi=1000,
+                                      doc="healthy scans in a row before driving (start, recovery)")
+    keepalive_after_s: float = param(0.04, lo=0.005, hi=0.045,
+                                     doc="repeat or brake when nothing was written for this long")
+    stale_telemetry_speed_mps: float = param(1.0, lo=0.0, hi=10.0,
+                                             doc="speed cap while the VESC's telemetry is stale")
+    status_period_s: float = param(1.0, lo=0.1, hi=3600.0, doc="period of the status log line")
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The whole config file."""
+
+    preset: Preset = param(Preset.BEST, doc="seed, best or custom (see racecar.presets)")
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    vesc: VescConfig = field(default_factory=VescConfig)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    wall_follow: WallFollowConfig = field(default_factory=WallFollowConfig)
+    pid: PidConfig = field(default_factory=PidConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    car: CarConfig = field(default_factory=CarConfig)
+    actuation: ActuationConfig = field(default_factory=ActuationConfig)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
+
+
+def _check_cross_keys(config: Config) -> None:
+    """Constraints between keys, which the per-key bounds cannot express."""
+    if config.safety.side_cone_inner_deg >= config.safety.side_cone_outer_deg:
+        raise ConfigError("safety.side_cone_inner_deg: must be below safety.side_cone_outer_deg")
+    if config.actuation.servo_min >= config.actuation.servo_max:
+        raise ConfigError("actuation.servo_min: must be below actuation.servo_max")
+    if config.actuation.speed_to_erpm_gain == 0.0:
+        raise ConfigError("actuation.speed_to_erpm_gain: must not be 0")
+    if config.actuation.steering_to_servo_gain == 0.0:
+        raise ConfigError("actuation.steering_to_servo_gain: must not be 0")
+
+
+def parse_config(table: Mapping[str, Any]) -> Config:
+    """Validate a parsed TOML document into a `Config`, then apply its preset.
+
+    The file is validated as written first, so a bad value is an error even where the preset
+    replaces it; then the preset's keys are set (see `racecar.presets`) and validated again.
+    """
+    config = parse_section(Config, table)
+    _check_cross_keys(config)
+    overrides = preset_values(config.preset)
+    if not overrides:
+        return config
+    merged = {name: dict(value) if isinstance(value, Mapping) else value
+              for name, value in table.items()}
+    for dotted, value in overrides.items():
+        section, key = dotted.split(".")
+        merged.setdefault(section, {})[key] = value
+    config = parse_section(Config, merged)
+    _check_cross_keys(config)
+    return config
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a config file. Every failure is a ConfigError naming the file or key."""
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err.strerror}") from None
+    try:
+        table = tomllib.loads(text.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
+    try:
+        return parse_config(table)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None

@@ -1,0 +1,191 @@
+"""Plane geometry shared by the wall follower and the gate.
+
+Owns: a scan's usable beams as Cartesian points (`ScanPoints`, refreshed in place each step so
+the hot path allocates little), the car's rectangle (`Footprint`), and the test of points
+against that rectangle swept along a circular arc (`swept_mask`).
+
+Frame: the lidar's, x forward, y left, angles counter-clockwise from straight ahead, metres and
+radians. Pure numpy: nothing here reads config files, keeps time or decides anything.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.types import Scan
+
+# Below this curvature (1/m: a radius over 10 km) the arc is treated as a straight strip,
+# widened by the arc's deviation so the approximation stays conservative.
+_STRAIGHT_CURVATURE = 1e-4
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Footprint:
+    """The car's rectangle and rear axle, measured from the lidar (all >= 0, metres)."""
+
+    front_m: float  # front bumper ahead of the lidar
+    rear_m: float  # rear bumper behind the lidar
+    half_width_m: float  # half the car's width
+    rear_axle_m: float  # rear axle behind the lidar: the centre of every turning circle lies on it
+    wheelbase_m: float
+
+    def expanded(self, margin_m: float, front_margin_m: float | None = None) -> Footprint:
+        """The same car with `margin_m` of cushion at the sides and rear, and `front_margin_m`
+        (default: the same) ahead of the bumper."""
+        front = margin_m if front_margin_m is None else front_margin_m
+        return Footprint(self.front_m + front, self.rear_m + margin_m,
+                         self.half_width_m + margin_m, self.rear_axle_m, self.wheelbase_m)
+
+    def curvature(self, steering_rad: float) -> float:
+        """Path curvature of the rear axle's centre (1/m, left positive), kinematic bicycle."""
+        return math.tan(steering_rad) / self.wheelbase_m
+
+
+class ScanPoints:
+    """A scan's beams as points, with the beams that carry no usable range masked out.
+
+    A beam is usable when the driver marked it valid and its range is finite and positive.
+    Unusable beams get NaN in `r`, `x` and `y`, so every comparison on them is False and no
+    stage can mistake them for an obstacle. `cos`/`sin` are recomputed only when the angle
+    array changes (a new array with other values; an array is taken as immutable once handed
+    over, as a frozen `Scan`'s contents are); `angles_version` counts those changes, so that
+    stages caching masks built from the angles know when to rebuild them.
+    """
+
+    def __init__(self) -> None:
+        self.angles = np.empty(0)
+        self.angles_version = 0
+        self.cos = np.empty(0)
+        self.sin = np.empty(0)
+        self.usable = np.empty(0, dtype=bool)
+        self.r = np.empty(0)
+        self.x = np.empty(0)
+        self.y = np.empty(0)
+
+    def update(self, scan: Scan) -> None:
+        angles = scan.angles_rad
+        if angles is not self.angles and not np.array_equal(angles, self.angles):
+            self.angles = angles
+            self.angles_version += 1
+            self.cos = np.cos(angles)
+            self.sin = np.sin(angles)
+            n = angles.size
+            self.usable = np.empty(n, dtype=bool)
+            self.r = np.empty(n)
+            self.x = np.empty(n)
+            self.y = np.empty(n)
+        ranges = scan.ranges_m
+        np.isfinite(ranges, out=self.usable)
+        self.usable &= scan.valid
+        self.usable &= ranges > 0.0
+        self.r.fill(np.nan)
+        np.copyto(self.r, ranges, where=self.usable)
+        np.multiply(self.r, self.cos, out=self.x)
+        np.multiply(self.r, self.sin, out=self.y)
+
+    @property
+    def field_of_view(self) -> tuple[float, float]:
+        """Lowest and highest beam angle (rad); (0, 0) for a scan without beams."""
+        if self.angles.size == 0:
+            return (0.0, 0.0)
+        return (float(self.angles.min()), float(self.angles.max()))
+
+
+def swept_mask(x: np.ndarray, y: np.ndarray, box: Footprint, steering_rad: float,
+               distance_m: float) -> np.ndarray:
+    """Which points the rectangle `box` touches while its rear axle travels `distance_m`.
+
+    The car moves forward along the circle its steering angle gives (kinematic bicycle about
+    the rear axle), so an obstacle inside a turn is in the swept region and a wall beside a
+    straight path is not. The test is exact for the arc: rotation about the turning centre
+    keeps a point's radius, so a point is swept when its backwards orbit (the arc it traces
+    relative to the car) ends inside the rectangle or crosses one of the rectangle's edges
+    within the rotation angle. NaN points are never swept.
+
+    Args:
+        x, y: points in the lidar frame (m).
+        box: the car's rectangle, already expanded by any margin.
+        steering_rad: steering angle, left positive.
+        distance_m: arc length travelled by the rear axle's centre (>= 0).
+
+    Returns:
+        A bool array of the points' shape.
+    """
+    curvature = box.curvature(steering_rad)
+    if abs(curvature) < _STRAIGHT_CURVATURE:
+        # The arc leaves the strip by at most k s^2 / 2, and the box's turn k s moves its far
+        # corners by at most k s (front + rear): widen by both.
+        widen = abs(curvature) * distance_m * (0.5 * distance_m + box.front_m + box.rear_m)
+        strip: np.ndarray = ((x >= -box.rear_m) & (x <= box.front_m + distance_m)
+                             & (np.abs(y) <= box.half_width_m + widen))
+        return strip
+    radius = 1.0 / abs(curvature)
+    # Work about the turning centre, mirrored so the turn is always to the left (the box is
+    # symmetric about the centre line, so mirroring a right turn changes nothing else).
+    px = x + box.rear_axle_m
+    py = (y if curvature > 0.0 else -y) - radius
+    x_lo, x_hi = box.rear_axle_m - box.rear_m, box.rear_axle_m + box.front_m
+    y_lo, y_hi = -radius - box.half_width_m, -radius + box.half_width_m
+    rho2 = px * px + py * py
+    near_x = min(max(0.0, x_lo), x_hi)
+    near_y = min(max(0.0, y_lo), y_hi)
+    far_x, far_y = max(abs(x_lo), abs(x_hi)), max(abs(y_lo), abs(y_hi))
+    angle = min(distance_m / radius, _TWO_PI)
+    # Two cheap necessary conditions: a point whose radius lies outside the box's radii can
+    # never meet it, nor can one farther from the lidar than the box's farthest corner plus
+    # the longest arc any point of the box travels (a chord is never longer than its arc).
+    reach = math.hypot(max(box.front_m, box.rear_m), box.half_width_m) + angle * math.hypot(
+        far_x, far_y)
+    hit = np.zeros(np.shape(x), dtype=bool)
+    candidates = np.flatnonzero((rho2 >= near_x**2 + near_y**2) & (rho2 <= far_x**2 + far_y**2)
+                                & (x * x + y * y <= reach * reach))
+    if candidates.size == 0:
+        return hit
+    cx, cy, r2 = px[candidates], py[candidates], rho2[candidates]
+    # Relative to the car, the point turns clockwise by up to `angle`: its orbit starts at the
+    # point and ends at the point rotated by -angle.
+    c, s = math.cos(angle), math.sin(angle)
+    ex, ey = cx * c + cy * s, cy * c - cx * s
+    inside = ((cx >= x_lo) & (cx <= x_hi) & (cy >= y_lo) & (cy <= y_hi)) | (
+        (ex >= x_lo) & (ex <= x_hi) & (ey >= y_lo) & (ey <= y_hi))
+    # Where the orbit's circle crosses each edge: y = y_lo, y_hi and x = x_lo, x_hi.
+    edges_y = np.array([[y_lo], [y_hi]])
+    edges_x = np.array([[x_lo], [x_hi]])
+    root_h = np.sqrt(np.maximum(r2 - edges_y**2, 0.0))
+    root_v = np.sqrt(np.maximum(r2 - edges_x**2, 0.0))
+    cross_x = np.concatenate((root_h, -root_h, np.broadcast_to(edges_x, root_v.shape),
+                              np.broadcast_to(edges_x, root_v.shape)))
+    cross_y = np.concatenate((np.broadcast_to(edges_y, root_h.shape),
+                              np.broadcast_to(edges_y, root_h.shape), root_v, -root_v))
+    real_h = r2 >= edges_y**2
+    real_v = r2 >= edges_x**2
+    on_edge = np.concatenate((real_h & (root_h >= x_lo) & (root_h <= x_hi),
+                              real_h & (-root_h >= x_lo) & (-root_h <= x_hi),
+                              real_v & (root_v >= y_lo) & (root_v <= y_hi),
+                              real_v & (-root_v >= y_lo) & (-root_v <= y_hi)))
+    behind = np.mod(np.arctan2(cy, cx) - np.arctan2(cross_y, cross_x), _TWO_PI)
+    crossed = (on_edge & (behind <= angle)).any(axis=0)
+    hit[candidates] = inside | crossed
+    return hit
+
+
+def median(values: np.ndarray) -> float:
+    """The median of a non-empty array, by partition (no full sort)."""
+    n = values.size
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    part = np.partition(values, (half - 1, half))
+    return 0.5 * float(part[half - 1] + part[half])
+
+
+def median_of_lowest(values: np.ndarray, fraction: float) -> float:
+    """The median of the lowest `fraction` of a non-empty array (at least one value)."""
+    keep = max(1, math.ceil(fraction * values.size))
+    if keep < values.size:
+        values = np.partition(values, keep - 1)[:keep]
+    return median(values)

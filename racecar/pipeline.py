@@ -1,0 +1,73 @@
+"""One control step: scan (and the car's state) in, gated DriveCommand out.
+
+Owns the wiring of the control core, the same for the daemon, the simulator and the tests:
+the scan's points (`ScanPoints`), the desired command (the wall follower, or the `straight`
+mode: constant speed, steering zero, as the seed's safety experiments drove), and the gate,
+which alone produces the returned command. Deterministic: the same sequence of inputs gives the
+same sequence of commands. No I/O and no clock of its own: the caller passes `now_s`.
+
+The conversion to VESC units (`racecar.actuation.Actuator`) is a separate step, so the caller
+decides when commands are sent.
+"""
+
+from __future__ import annotations
+
+import math
+
+from drivers.types import Scan, Telemetry
+from racecar.actuation import steering_range_rad
+from racecar.command import DriveCommand
+from racecar.config import Config, DriveMode
+from racecar.geometry import ScanPoints
+from racecar.safety import Gate, GateVerdict
+from racecar.wall_follower import WallEstimate, WallFollower
+
+
+class Pipeline:
+    """`step()` once per scan; `desired`, `wall` and `verdict` describe the last step."""
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self.steering_range = steering_range_rad(config.actuation,
+                                                 math.radians(config.car.max_steering_deg))
+        self._points = ScanPoints()
+        self._follower = WallFollower(config, self.steering_range)
+        self._gate = Gate(config, self.steering_range)
+        self.desired = DriveCommand(0.0, 0.0)
+
+    @property
+    def wall(self) -> WallEstimate | None:
+        """The last wall estimate (None in straight mode or when the fit failed)."""
+        return self._follower.last
+
+    @property
+    def verdict(self) -> GateVerdict:
+        return self._gate.last
+
+    def step(self, scan: Scan, telemetry: Telemetry | None, now_s: float,
+             speed_limit_mps: float | None = None) -> DriveCommand:
+        """One control step.
+
+        Args:
+            scan: the newest scan.
+            telemetry: the newest VESC reply, or None if there is none; the gate judges its age.
+            now_s: the monotonic time of this step (s).
+            speed_limit_mps: a cap on the desired forward speed set by the caller (the daemon
+                caps it while telemetry is stale); None for no cap.
+
+        Returns:
+            The gate's command: the desired one if it may pass, else a braking stop with its
+            reason.
+        """
+        self._points.update(scan)
+        drive = self.config.drive
+        if drive.mode is DriveMode.STRAIGHT:
+            desired = DriveCommand(drive.speed_mps, 0.0)
+        else:
+            desired = self._follower.step(self._points, scan.sensor_time_s,
+                                          held=self._gate.holding)
+        if speed_limit_mps is not None and desired.speed_mps > speed_limit_mps:
+            desired = DriveCommand(speed_limit_mps, desired.steering_rad, desired.brake,
+                                   desired.reason)
+        self.desired = desired
+        return self._gate.check(desired, self._points, telemetry, now_s)

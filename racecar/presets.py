@@ -1,0 +1,124 @@
+"""The two named controllers, side by side: `seed` (the lab report's, literally) and `best` (ours).
+
+A preset owns the controller: every key of the [wall_follow], [pid], [speed] and [safety]
+sections. `preset = "seed"` or `preset = "best"` in `config.toml` sets each of them to that
+preset's column of the table below, whatever the file says for it (the file's own value is
+still validated, so a typo is never silent). `preset = "custom"` uses the file's values, and
+keys missing from the file take the schema defaults, which are the `best` column (a test keeps
+them equal). The other sections (lidar, vesc, drive: mode, side, speed and desired distance,
+car geometry, actuation gains) describe the car and the task, and no preset touches them.
+
+Values are in the config file's units (degrees where the key ends in `_deg`) and Enum values
+are their strings, exactly as they would be written in TOML.
+
+Where the report leaves a value unstated, the seed column says so in its note: the corner
+factor (2.0), the closest proportion (0.5), the PID's assumed rate (40 Hz, the Hokuyo
+UST-10LX's), and what a cone with no usable range means: nothing near for a side cone (as the
+seed's "inf" for no return), a stop for the front cone (the gate cannot justify moving).
+
+This module is data only: it imports nothing from the rest of the package.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+
+class Preset(str, enum.Enum):
+    SEED = "seed"  # the report's controller, literally
+    BEST = "best"  # ours: the improvements, each a switch below
+    CUSTOM = "custom"  # the file's values as written
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    key: str  # dotted config key
+    seed: Any
+    best: Any
+    why: str  # for `best`, why it differs; for `seed`, where the value comes from
+
+
+# Every key of [wall_follow], [pid], [speed] and [safety]: key, seed, best, and why. First
+# where the presets differ, then the report's numbers both keep, then the values of our
+# repairs that the seed's switches leave unused.
+TABLE: tuple[Row, ...] = (
+    # -- where they differ ------------------------------------------------------------------------
+    Row("wall_follow.corner_factor",       2.0,       4.0,
+        "seed: unstated, 2.0 chosen; best: a corner seen ~1.85 m ahead leaves room to turn at "
+        "the 1.2 m radius the right servo limit allows"),
+    Row("wall_follow.keep_fraction",       0.5,       0.8,
+        "seed: unstated, 0.5 chosen (at a corner it drops every front point); best: keeps the "
+        "nearer front points, so the fitted wall bends into the corner"),
+    Row("wall_follow.fit",                 "ols",     "tls",
+        "perpendicular distances fit a wall of any orientation; y-on-x fails on a wall ahead"),
+    Row("wall_follow.lookahead_m",         0.0,       0.7,
+        "steer on the distance 0.7 m ahead: damping ratio ~0.9 with kp 1.0, wheelbase 0.325 m "
+        "and the lidar 0.27 m ahead of the rear axle"),
+    Row("pid.kp",                          0.8,       1.0,
+        "the lookahead damps the loop, so a stiffer kp settles in ~2.5 m of travel"),
+    Row("pid.ki",                          0.2,       0.1,
+        "only trims a steering bias; clamped, so a smaller gain is enough"),
+    Row("pid.dt_from_scan",                False,     True,
+        "dt from the sensor's timestamps, not an assumed 40 Hz"),
+    Row("pid.clamp_integral",              False,     True,
+        "no wind-up while the car is held or the steering saturated"),
+    Row("pid.reset_on_mode_change",        False,     True,
+        "integral and derivative restart after a hold or a lost wall"),
+    Row("pid.derivative_on_measurement",   False,     True,
+        "no derivative kick when the setpoint or the mode changes"),
+    Row("pid.derivative_filter_s",         0.0,       0.05,
+        "first-order filter on the derivative against 1 cm of lidar noise at 40 Hz"),
+    Row("pid.limit_output",                False,     True,
+        "never ask for more steering than the servo gives"),
+    Row("speed.adaptive",                  False,     True,
+        "slower into turns (lateral acceleration) and toward obstacles (comfortable braking)"),
+    Row("safety.method",                   "cones",   "footprint",
+        "the car's rectangle swept along the commanded arc: sees inside a turn, ignores a wall "
+        "beside a straight path"),
+    Row("safety.stopping_model",           "seed",    "physical",
+        "reaction time x v + v^2 / 2a, not a flat 0.85 m above 1.5 m/s"),
+    Row("safety.speed_source",             "command", "max_measured",
+        "the car may be faster than it was asked to be"),
+    Row("safety.latch",                    False,     True,
+        "a stop holds until the path is clear for release_clear_s: no stop-and-go chatter"),
+    Row("safety.min_valid_fraction",       0.0,       0.25,
+        "stop when under a quarter of the forward beams are usable (seed: an empty front cone)"),
+    # -- the report's numbers, kept by both (best uses the cones only if method = cones) ----------
+    Row("pid.kd",                          0.03,      0.03,   "report §2.1.3"),
+    Row("pid.assumed_dt_s",                0.025,     0.025,  "unstated: one scan at 40 Hz"),
+    Row("safety.front_cone_deg",           30.0,      30.0,   "report §2.2.2: +-15 degrees"),
+    Row("safety.side_cone_inner_deg",      20.0,      20.0,   "report §2.2.2"),
+    Row("safety.side_cone_outer_deg",      40.0,      40.0,   "report §2.2.2"),
+    Row("safety.cone_lowest_fraction",     0.25,      0.25,   "report §2.2.2"),
+    Row("safety.front_min_distance_m",     0.25,      0.25,   "report: bumper 0.21 + 0.04"),
+    Row("safety.side_min_distance_m",      0.18,      0.18,   "report: tyres 0.14 + 0.04"),
+    Row("safety.side_stop_front_below_m",  0.8,       0.8,    "report §2.2.2"),
+    Row("safety.seed_stop_time_s",         0.33,      0.33,   "report §2.2.2"),
+    Row("safety.seed_stop_speed_mps",      1.5,       1.5,    "report §2.2.2"),
+    Row("safety.seed_stop_flat_m",         0.85,      0.85,   "report §2.2.2"),
+    # -- our repairs' values, unused by the seed's switches ----------------------------------------
+    Row("pid.max_dt_s",                    0.2,       0.2,    "8 lost scans restart the D term"),
+    Row("pid.integral_limit_m_s",          0.5,       0.5,    "x ki 0.1: 0.05 rad of trim at most"),
+    Row("speed.min_speed_mps",             0.3,       0.3,    "above the VESC's ~0.2 m/s minimum"),
+    Row("speed.max_lateral_accel_mps2",    3.0,       3.0,    "half of a 6 m/s^2 tyre grip"),
+    Row("speed.approach_decel_mps2",       1.5,       1.5,    "a quarter of the grip: comfortable"),
+    Row("speed.approach_standoff_m",       0.5,       0.5,    "room left ahead of the bumper"),
+    Row("safety.scan_period_s",            0.025,     0.025,  "a 40 Hz lidar"),
+    Row("safety.processing_delay_s",       0.005,     0.005,  "a step is < 0.1 ms; 5 ms: jitter"),
+    Row("safety.actuation_delay_s",        0.03,      0.03,   "seed-notes: command to torque"),
+    Row("safety.brake_decel_mps2",         5.0,       5.0,    "6 m/s^2 grip, 1.2 margin"),
+    Row("safety.footprint_margin_m",       0.04,      0.04,   "the report's cushion"),
+    Row("safety.footprint_front_margin_m", 0.04,      0.04,   "0.1 is the report's goal; see toml"),
+    Row("safety.release_clear_s",          0.3,       0.3,    "12 clear scans before moving on"),
+    Row("safety.release_margin_m",         0.1,       0.1,    "10x the lidar's noise: no chatter"),
+)
+
+
+def preset_values(preset: Preset) -> dict[str, Any]:
+    """The dotted keys `preset` sets, with their values; empty for `custom`."""
+    if preset is Preset.CUSTOM:
+        return {}
+    column = "seed" if preset is Preset.SEED else "best"
+    return {row.key: getattr(row, column) for row in TABLE}

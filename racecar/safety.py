@@ -1,0 +1,219 @@
+"""The safety gate: the only producer of the DriveCommand that may move the car.
+
+Owns the seed's safety controller (report §2.2) and our repairs, each switched by config:
+- the stopping distance: the seed's fit (0.33 s x v up to 1.5 m/s, 0.85 m above) or physics
+  (reaction time x v + v^2 / (2 a_brake), the reaction time being one scan period, the
+  processing and the actuation delay);
+- the speed in it: the desired command's (the seed's "last drive command") or the larger of that
+  and the speed the VESC measures (stale or missing telemetry: also the last forward speed the
+  gate let through, even across stops, so the car is never assumed slower than it may be);
+- the test: the seed's three cones (front +-15 deg, sides 20-40 deg, each the median of its
+  lowest 25 % of ranges, stop when nearest - stopping <= 0.25 m in front or 0.18 m at the sides,
+  a side stop only while the front is under 0.8 m), or the car's footprint swept along the
+  commanded arc over the stopping distance, against every usable point;
+- the latch: once stopped, held until the test, with `release_margin_m` more clearance, has
+  passed for `release_clear_s`;
+- fail-safe inputs: too few usable ranges where the test looks, or a non-finite command, stop.
+
+The gate restricts forward motion only: a command with speed <= 0 (a stop, or backing up) passes
+with its steering clipped, because the lidar cannot see behind the car and backing away from an
+obstacle must stay possible. The pipeline itself never asks to back up. No I/O, no clock: the
+caller passes the time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.types import Telemetry
+from racecar.actuation import measured_speed_mps
+from racecar.command import DriveCommand, StopReason
+from racecar.config import Config, SafetyConfig, SafetyMethod, SpeedSource, StoppingModel
+from racecar.geometry import Footprint, ScanPoints, median_of_lowest, swept_mask
+
+# The footprint test needs usable ranges over the forward half plane: the swept region of any
+# steering angle the car can take lies in it (apart from the car's own rear, which the lidar
+# cannot see anyway).
+_FORWARD_HALF_ANGLE_RAD = 0.5 * math.pi
+
+
+def stopping_distance_m(speed_mps: float, cfg: SafetyConfig) -> float:
+    """How far the car travels after the gate decides to stop, from `speed_mps` (>= 0)."""
+    if cfg.stopping_model is StoppingModel.SEED:
+        if speed_mps <= cfg.seed_stop_speed_mps:
+            return cfg.seed_stop_time_s * speed_mps
+        return cfg.seed_stop_flat_m
+    reaction_s = cfg.scan_period_s + cfg.processing_delay_s + cfg.actuation_delay_s
+    return reaction_s * speed_mps + speed_mps * speed_mps / (2.0 * cfg.brake_decel_mps2)
+
+
+@dataclass(frozen=True, slots=True)
+class GateVerdict:
+    """What the gate saw and decided on one step, for logs.
+
+    `reason` is NONE when the command passed. Cone distances are NaN for the footprint method,
+    `path_hits` is 0 for the cones method.
+    """
+
+    reason: StopReason
+    assumed_speed_mps: float
+    stopping_distance_m: float
+    latched: bool
+    front_m: float = math.nan
+    left_m: float = math.nan
+    right_m: float = math.nan
+    path_hits: int = 0
+
+
+class Gate:
+    """Desired command in, gated command out. Keeps the latch and the last speed let through."""
+
+    def __init__(self, config: Config, steering_range: tuple[float, float]) -> None:
+        self._cfg = config.safety
+        self._actuation = config.actuation
+        self._telemetry_timeout_s = config.vesc.telemetry_timeout_s
+        self._steer_lo, self._steer_hi = steering_range
+        car = config.car
+        self._box = Footprint(car.front_m, car.rear_m, car.half_width_m, car.rear_axle_m,
+                              car.wheelbase_m).expanded(config.safety.footprint_margin_m,
+                                                        config.safety.footprint_front_margin_m)
+        self._masks_version = -1
+        self._cones: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.empty(0, dtype=bool),) * 3
+        self._region = np.empty(0, dtype=bool)
+        self._region_beams = 0
+        self._latched_reason: StopReason | None = None
+        self._clear_since_s: float | None = None
+        # The last forward speed let through. A stop does not clear it: without fresh
+        # telemetry nothing says how much of that speed the car has shed.
+        self._last_speed_mps = 0.0
+        self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, False)
+
+    @property
+    def holding(self) -> bool:
+        """True when the last command was a stop of the gate's own (latched or not)."""
+        return self.last.reason is not StopReason.NONE
+
+    def _build_masks(self, points: ScanPoints) -> None:
+        """The beams each test looks at, by angle (cached per angle array)."""
+        cfg = self._cfg
+        angles = points.angles
+        if cfg.method is SafetyMethod.CONES:
+            half_front = 0.5 * math.radians(cfg.front_cone_deg)
+            inner = math.radians(cfg.side_cone_inner_deg)
+            outer = math.radians(cfg.side_cone_outer_deg)
+            self._cones = (np.abs(angles) <= half_front,
+                           (angles >= inner) & (angles <= outer),
+                           (angles >= -outer) & (angles <= -inner))
+            self._region = self._cones[0] | self._cones[1] | self._cones[2]
+        else:
+            self._region = np.abs(angles) <= _FORWARD_HALF_ANGLE_RAD
+        self._region_beams = int(np.count_nonzero(self._region))
+        self._masks_version = points.angles_version
+
+    def _assumed_speed(self, desired_mps: float, telemetry: Telemetry | None,
+                       now_s: float) -> float:
+        """The speed the stopping distance is computed for (>= 0)."""
+        commanded = max(desired_mps, 0.0)
+        if self._cfg.speed_source is SpeedSource.COMMAND:
+            return commanded
+        if telemetry is None:
+            return max(commanded, self._last_speed_mps)
+        measured = abs(measured_speed_mps(telemetry, self._actuation))
+        if now_s - telemetry.host_time_s <= self._telemetry_timeout_s:
+            return max(commanded, measured)
+        # Stale: the car may still be as fast as anything it was last told or seen to be.
+        return max(commanded, self._last_speed_mps, measured)
+
+    def _test(self, points: ScanPoints, steering_rad: float, stop_m: float,
+              extra_m: float) -> tuple[StopReason, float, float, float, int]:
+        """The configured test, asking `extra_m` more clearance (the latch's hysteresis).
+
+        Returns the reason to stop (NONE: clear), the three cone distances (NaN unless
+        cones) and the number of points in the swept footprint (0 unless footprint).
+        """
+        cfg = self._cfg
+        usable = points.usable
+        nan = math.nan
+        seen = int(np.count_nonzero(self._region & usable))
+        if seen == 0 or seen < cfg.min_valid_fraction * self._region_beams:
+            return StopReason.NO_DATA, nan, nan, nan, 0
+        if cfg.method is SafetyMethod.FOOTPRINT:
+            box = self._box.expanded(extra_m)
+            hits = int(np.count_nonzero(swept_mask(points.x, points.y, box, steering_rad, stop_m)))
+            return (StopReason.PATH if hits else StopReason.NONE), nan, nan, nan, hits
+        # A side cone with no usable range sees nothing near (the seed's "inf" for no return);
+        # the front cone must see something: it is what justifies moving at all.
+        cones = (points.r[cone & usable] for cone in self._cones)
+        front, left, right = (median_of_lowest(r, cfg.cone_lowest_fraction) if r.size
+                              else math.inf for r in cones)
+        if front == math.inf:
+            return StopReason.NO_DATA, nan, nan, nan, 0
+        reason = StopReason.NONE
+        if front - stop_m <= cfg.front_min_distance_m + extra_m:
+            reason = StopReason.FRONT
+        elif front < cfg.side_stop_front_below_m + extra_m:
+            if left - stop_m <= cfg.side_min_distance_m + extra_m:
+                reason = StopReason.SIDE_LEFT
+            elif right - stop_m <= cfg.side_min_distance_m + extra_m:
+                reason = StopReason.SIDE_RIGHT
+        return reason, front, left, right, 0
+
+    def _latch(self, reason: StopReason, now_s: float) -> StopReason:
+        """Apply the latch to a test's outcome: the reason to stop for, or NONE to go."""
+        if not self._cfg.latch:
+            return reason
+        if self._latched_reason is None:
+            if reason is not StopReason.NONE:
+                self._latched_reason = reason
+                self._clear_since_s = None
+            return reason
+        if reason is not StopReason.NONE:
+            self._clear_since_s = None
+            return self._latched_reason
+        if self._clear_since_s is None:
+            self._clear_since_s = now_s
+        if now_s - self._clear_since_s < self._cfg.release_clear_s:
+            return self._latched_reason
+        self._latched_reason = None
+        self._clear_since_s = None
+        return StopReason.NONE
+
+    def check(self, desired: DriveCommand, points: ScanPoints, telemetry: Telemetry | None,
+              now_s: float) -> DriveCommand:
+        """Gate one desired command against the scan `points` at time `now_s` (s, monotonic).
+
+        Returns the command to send: the desired one with its steering clipped to the servo's
+        range, or a braking stop whose `reason` says why. `last` holds the verdict.
+        """
+        if not (math.isfinite(desired.speed_mps) and math.isfinite(desired.steering_rad)):
+            self.last = GateVerdict(StopReason.BAD_COMMAND, 0.0, 0.0, self._latched)
+            return self._stop(0.0, StopReason.BAD_COMMAND)
+        steering = min(max(desired.steering_rad, self._steer_lo), self._steer_hi)
+        if desired.speed_mps <= 0.0:
+            # Not forward: nothing to check, and no clear time accrues toward a release.
+            self._clear_since_s = None
+            self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, self._latched)
+            return DriveCommand(desired.speed_mps, steering, desired.brake, desired.reason)
+        if self._masks_version != points.angles_version:
+            self._build_masks(points)
+        speed = self._assumed_speed(desired.speed_mps, telemetry, now_s)
+        stop_m = stopping_distance_m(speed, self._cfg)
+        extra_m = self._cfg.release_margin_m if self._latched else 0.0
+        tested, front, left, right, hits = self._test(points, steering, stop_m, extra_m)
+        reason = self._latch(tested, now_s)
+        self.last = GateVerdict(reason, speed, stop_m, self._latched, front, left, right, hits)
+        if reason is not StopReason.NONE:
+            return self._stop(steering, reason)
+        self._last_speed_mps = desired.speed_mps
+        return DriveCommand(desired.speed_mps, steering)
+
+    @property
+    def _latched(self) -> bool:
+        return self._latched_reason is not None
+
+    @staticmethod
+    def _stop(steering_rad: float, reason: StopReason) -> DriveCommand:
+        return DriveCommand(0.0, steering_rad, brake=True, reason=reason)

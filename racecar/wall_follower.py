@@ -1,0 +1,258 @@
+"""The wall follower: slice the scan by angle, fit the wall, PID on the distance error.
+
+Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by config:
+- slicing: the field of view split by ANGLE into three equal parts (right, front, left; never by
+  index, so 240 and 270 degree sensors slice alike); the side away from the wall discarded; a
+  corner when the median front range is under `corner_factor` x the desired distance; the
+  front joined to the side only at a corner; the closest `keep_fraction` of the chosen points
+  kept (rounded up);
+- the fit: a least-squares line (`ols`, the seed's y-on-x, or `tls`, perpendicular distances),
+  giving the distance from the lidar to the wall and the wall's angle;
+- the PID (`Pid`) on the error of that distance, or of the distance predicted `lookahead_m`
+  ahead, giving the steering angle: left positive, so following a left wall too far from it
+  steers left;
+- the speed: constant, or adapted to the turn and the free distance ahead.
+
+It produces the *desired* command only. The gate (`racecar.safety`) decides what reaches the
+motor. No I/O, no clock: time comes in as the scan's timestamp.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from racecar.command import DriveCommand, StopReason
+from racecar.config import Config, FitMethod, FollowSide, PidConfig
+from racecar.geometry import ScanPoints, median
+
+# A fit whose points spread less than this (m^2 of variance per point, about 0.03 mm) along
+# the axis it needs is degenerate: all points at one place, or (OLS) a line along x = const.
+_MIN_SPREAD_M2 = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class WallEstimate:
+    """The fitted wall, in the lidar frame.
+
+    `distance_m` is the perpendicular distance from the lidar to the line; `ahead_m` the signed
+    distance to it from the point `lookahead_m` straight ahead (negative: beyond the wall).
+    `angle_rad` is the wall's direction relative to the car's heading, in (-pi/2, pi/2]:
+    positive when the wall turns to the left ahead.
+    """
+
+    distance_m: float
+    angle_rad: float
+    ahead_m: float
+    corner: bool
+    points: int
+
+
+def fit_line(x: np.ndarray, y: np.ndarray, method: FitMethod) -> tuple[float, float, float] | None:
+    """Fit a line to points; return (nx, ny, d) with n a unit normal and n.p + d = 0 on it.
+
+    The normal points from the line toward the lidar, so d >= 0 is the lidar's distance and
+    n.p + d the signed distance of any point p (positive on the lidar's side). None when the
+    fit is degenerate: fewer than two points, all points at one place, or (OLS) a vertical line.
+    """
+    n = x.size
+    if n < 2:
+        return None
+    # Central moments from raw sums: five reductions, no temporaries. In metres, over a few
+    # metres, the cancellation costs nothing that matters next to the degeneracy threshold.
+    sum_x, sum_y = float(x.sum()), float(y.sum())
+    mx, my = sum_x / n, sum_y / n
+    sxx = float(x @ x) - sum_x * mx
+    sxy = float(x @ y) - sum_x * my
+    syy = float(y @ y) - sum_y * my
+    if method is FitMethod.OLS:
+        if sxx <= _MIN_SPREAD_M2 * n:
+            return None
+        slope = sxy / sxx  # y = slope x + intercept, i.e. slope x - y + intercept = 0
+        norm = math.hypot(slope, 1.0)
+        nx, ny, d = slope / norm, -1.0 / norm, (my - slope * mx) / norm
+    else:
+        if sxx + syy <= _MIN_SPREAD_M2 * n:
+            return None
+        theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # direction of largest spread
+        nx, ny = -math.sin(theta), math.cos(theta)
+        d = -(nx * mx + ny * my)
+    if d < 0.0:
+        nx, ny, d = -nx, -ny, -d
+    return nx, ny, d
+
+
+def wall_angle(nx: float, ny: float) -> float:
+    """The direction along a line of normal (nx, ny), relative to x, in (-pi/2, pi/2]."""
+    angle = math.atan2(nx, -ny)
+    if angle > 0.5 * math.pi:
+        angle -= math.pi
+    elif angle <= -0.5 * math.pi:
+        angle += math.pi
+    return angle
+
+
+class Pid:
+    """A PID whose repairs over the seed are each a switch of `PidConfig`.
+
+    The seed: dt = `assumed_dt_s` always; integral += error x dt, then output =
+    kp e + ki integral + kd (e - e_prev) / dt, with no derivative on the first step; no limits.
+    The repairs: dt from the timestamps (a gap over `max_dt_s`, or time going backwards,
+    restarts the derivative without integrating); the integral clamped; the derivative taken
+    on the measurement and low-pass filtered; the output clipped to (`out_lo`, `out_hi`).
+    """
+
+    def __init__(self, cfg: PidConfig, out_lo: float, out_hi: float) -> None:
+        self._cfg = cfg
+        self._lo, self._hi = out_lo, out_hi
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self.derivative = 0.0
+        self._prev: tuple[float, float, float] | None = None  # (time, error, measurement)
+
+    def update(self, error: float, measurement: float, time_s: float) -> float:
+        """One step.
+
+        Args:
+            error: measurement minus setpoint (m).
+            measurement: the measured distance itself (m), for the derivative on measurement.
+            time_s: the measurement's timestamp (s), for dt when `dt_from_scan`.
+
+        Returns:
+            The output (rad), clipped when `limit_output`.
+        """
+        cfg = self._cfg
+        prev = self._prev
+        dt: float | None = cfg.assumed_dt_s
+        if cfg.dt_from_scan:
+            dt = None if prev is None else time_s - prev[0]
+            if dt is not None and not 0.0 < dt <= cfg.max_dt_s:
+                dt = None
+        if dt is not None:
+            self.integral += error * dt
+            if cfg.clamp_integral:
+                limit = cfg.integral_limit_m_s
+                self.integral = min(max(self.integral, -limit), limit)
+            if prev is not None:
+                rate = ((measurement - prev[2]) if cfg.derivative_on_measurement
+                        else (error - prev[1])) / dt
+                tau = cfg.derivative_filter_s  # first-order low pass; tau 0 passes the rate
+                self.derivative += (rate - self.derivative) * dt / (tau + dt)
+        else:
+            self.derivative = 0.0
+        self._prev = (time_s, error, measurement)
+        output = cfg.kp * error + cfg.ki * self.integral + cfg.kd * self.derivative
+        if cfg.limit_output:
+            output = min(max(output, self._lo), self._hi)
+        return output
+
+
+class FollowMode(enum.Enum):
+    FOLLOW = "follow"  # a wall is fitted and the car may move
+    LOST = "lost"  # no usable fit: the desired command is a stop
+    HELD = "held"  # the gate held the car last step
+
+
+class WallFollower:
+    """Scan points in, desired DriveCommand out; keeps the PID and the slicing masks.
+
+    `steering_range` is (lowest, highest) achievable steering in rad; `last` is the latest
+    wall estimate (None when the fit failed), `mode` the latest `FollowMode`.
+    """
+
+    def __init__(self, config: Config, steering_range: tuple[float, float]) -> None:
+        self._drive = config.drive
+        self._wall = config.wall_follow
+        self._speed = config.speed
+        self._pid_cfg = config.pid
+        self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
+        lo, hi = steering_range
+        # The PID's output u is "toward the wall" positive; steering = side x u.
+        self._pid = Pid(config.pid, lo, hi) if self._side > 0 else Pid(config.pid, -hi, -lo)
+        self._corridor_m = config.car.half_width_m + config.safety.footprint_margin_m
+        self._front_m = config.car.front_m
+        self._wheelbase_m = config.car.wheelbase_m
+        self._masks_version = -1
+        self._side_mask = np.empty(0, dtype=bool)
+        self._front_mask = np.empty(0, dtype=bool)
+        self.last: WallEstimate | None = None
+        self.mode = FollowMode.LOST
+
+    def _slice_masks(self, points: ScanPoints) -> None:
+        """Split the field of view into three equal parts by angle (cached per angle array)."""
+        lo, hi = points.field_of_view
+        third = (hi - lo) / 3.0
+        first, second = lo + third, lo + 2.0 * third
+        angles = points.angles
+        self._front_mask = (angles >= first) & (angles <= second)
+        self._side_mask = angles > second if self._side > 0 else angles < first
+        self._masks_version = points.angles_version
+
+    def estimate(self, points: ScanPoints) -> WallEstimate | None:
+        """Slice and fit: the wall, or None when fewer than two points or a degenerate fit."""
+        if self._masks_version != points.angles_version:
+            self._slice_masks(points)
+        usable = points.usable
+        front = points.r[self._front_mask & usable]
+        desired = self._drive.desired_distance_m
+        corner = front.size > 0 and median(front) < self._wall.corner_factor * desired
+        chosen = np.flatnonzero((self._side_mask | self._front_mask if corner else self._side_mask)
+                                & usable)
+        keep = math.ceil(self._wall.keep_fraction * chosen.size)
+        if keep < chosen.size:
+            chosen = chosen[np.argpartition(points.r[chosen], keep - 1)[:keep]]
+        line = fit_line(points.x[chosen], points.y[chosen], self._wall.fit)
+        if line is None:
+            return None
+        nx, ny, d = line
+        return WallEstimate(d, wall_angle(nx, ny), d + self._wall.lookahead_m * nx, corner,
+                            int(chosen.size))
+
+    def step(self, points: ScanPoints, time_s: float, held: bool) -> DriveCommand:
+        """The desired command for one scan.
+
+        Args:
+            points: the scan's points, already updated.
+            time_s: the scan's sensor timestamp (s).
+            held: whether the gate held the car on the previous step (a mode change).
+
+        Returns:
+            Speed and steering to ask the gate for, or a braking stop with reason NO_WALL
+            when no wall could be fitted.
+        """
+        wall = self.estimate(points)
+        self.last = wall
+        mode = FollowMode.HELD if held else FollowMode.FOLLOW if wall else FollowMode.LOST
+        if mode is not self.mode and self._pid_cfg.reset_on_mode_change:
+            self._pid.reset()
+        self.mode = mode
+        if wall is None:
+            return DriveCommand(0.0, 0.0, brake=True, reason=StopReason.NO_WALL)
+        measured = wall.ahead_m
+        u = self._pid.update(measured - self._drive.desired_distance_m, measured, time_s)
+        steering = self._side * u
+        return DriveCommand(self._adapted_speed(points, steering), steering)
+
+    def _adapted_speed(self, points: ScanPoints, steering_rad: float) -> float:
+        """drive.speed_mps, lowered for the turn's lateral acceleration and the free way ahead.
+
+        Never below `min_speed_mps` (unless the cruise speed is): stopping is the gate's job.
+        """
+        cruise = self._drive.speed_mps
+        cfg = self._speed
+        if not cfg.adaptive or cruise <= 0.0:
+            return cruise
+        limit = cruise
+        curvature = abs(math.tan(steering_rad)) / self._wheelbase_m
+        if curvature > 0.0:
+            limit = min(limit, math.sqrt(cfg.max_lateral_accel_mps2 / curvature))
+        ahead = (points.x > 0.0) & (np.abs(points.y) <= self._corridor_m)
+        if ahead.any():
+            free = float(points.x[ahead].min()) - self._front_m - cfg.approach_standoff_m
+            limit = min(limit, math.sqrt(2.0 * cfg.approach_decel_mps2 * max(free, 0.0)))
+        return max(limit, min(cfg.min_speed_mps, cruise))

@@ -1,0 +1,376 @@
+"""The gate: stopping distances, the seed's cones, the swept footprint, the latch, bad inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.types import Scan, Telemetry
+from racecar.command import DriveCommand, StopReason
+from racecar.config import parse_config
+from racecar.geometry import Footprint, ScanPoints, swept_mask
+from racecar.safety import Gate, stopping_distance_m
+from synthetic_scans import beam_angles, make_scan, wall, world_scan
+
+STEERING = (-0.2634, 0.3135)
+HEAD_ON = ((0.0, -5.0), (0.0, 5.0))  # shifted to x = D by `ahead`
+FAR_WALL = ((20.0, -30.0), (20.0, 30.0))  # keeps the seed's front cone from being empty
+
+
+def ahead(distance_m: float, half_width_m: float = 5.0):
+    return ((distance_m, -half_width_m), (distance_m, half_width_m))
+
+
+def gate(preset: str = "best", **sections: dict) -> Gate:
+    return Gate(parse_config({"preset": preset, **sections}), STEERING)
+
+
+def points_of(scan: Scan) -> ScanPoints:
+    points = ScanPoints()
+    points.update(scan)
+    return points
+
+
+def telemetry(speed_mps: float, time_s: float) -> Telemetry:
+    return Telemetry(erpm=4614.0 * speed_mps, duty=0.0, input_voltage_v=11.1, motor_current_a=0.0,
+                     input_current_a=0.0, fet_temp_c=30.0, motor_temp_c=30.0, fault_code=0,
+                     tachometer=0, tachometer_abs=0, host_time_s=time_s)
+
+
+# -- stopping distances --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("speed,expected", [(0.5, 0.165), (1.0, 0.33), (1.5, 0.495), (2.0, 0.85),
+                                            (4.0, 0.85)])
+def test_seed_stopping_distance_is_the_reports_formula(speed, expected):
+    cfg = parse_config({"preset": "seed"}).safety
+    assert stopping_distance_m(speed, cfg) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("speed,expected", [(0.5, 0.05), (1.0, 0.14), (1.5, 0.27), (2.5, 0.66),
+                                            (3.5, 1.21), (4.0, 1.55)])
+def test_physical_stopping_distance_matches_the_seed_notes_floor(speed, expected):
+    # seed-notes: 25 ms scan + 30 ms actuation, 6 m/s^2.
+    cfg = parse_config({"preset": "custom", "safety": {
+        "processing_delay_s": 0.0, "brake_decel_mps2": 6.0}}).safety
+    assert stopping_distance_m(speed, cfg) == pytest.approx(expected, abs=0.005)
+
+
+def test_best_stopping_distance_uses_the_documented_margin():
+    # 60 ms reaction, 5 m/s^2: at 4 m/s 0.24 + 1.6 m.
+    assert stopping_distance_m(4.0, parse_config({}).safety) == pytest.approx(1.84)
+
+
+# -- the seed's cones ----------------------------------------------------------------------------
+
+
+def cone_distance(scan: Scan, lo_deg: float, hi_deg: float) -> float:
+    """The report's per-cone distance, computed plainly: sort, keep the lowest 25 %, median.
+
+    A cone without a valid range reads inf (no return: nothing near).
+    """
+    a = np.degrees(scan.angles_rad)
+    r = np.sort(scan.ranges_m[scan.valid & (a >= lo_deg) & (a <= hi_deg)].astype(float))
+    return float(np.median(r[:math.ceil(0.25 * r.size)])) if r.size else math.inf
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 2.0, 4.0])
+def test_seed_front_cone_stops_exactly_where_the_inequality_says(speed):
+    stopping = 0.33 * speed if speed <= 1.5 else 0.85
+    for distance in np.arange(0.2, 1.6, 0.01):
+        scan = world_scan([ahead(float(distance))])
+        front = cone_distance(scan, -15.0, 15.0)
+        cmd = gate("seed").check(DriveCommand(speed, 0.0), points_of(scan), None, 0.0)
+        should_stop = front - stopping <= 0.25
+        assert (cmd.speed_mps == 0.0) == should_stop, distance
+        assert cmd.reason == (StopReason.FRONT if should_stop else StopReason.NONE)
+
+
+def test_seed_side_cone_stops_only_while_the_front_is_near():
+    # A left wall 0.3 m away: its 20-40 degree cone reads ~0.49 m; at 1 m/s 0.49 - 0.33 <= 0.18.
+    side = wall(0.3, 0.0)
+    open_ahead = world_scan([side, FAR_WALL])
+    near_ahead = world_scan([side, ahead(0.75)])  # 0.75 - 0.33 > 0.25: no front stop
+    assert cone_distance(open_ahead, 20.0, 40.0) - 0.33 <= 0.18
+    cmd = gate("seed").check(DriveCommand(1.0, 0.0), points_of(open_ahead), None, 0.0)
+    assert cmd.reason == StopReason.NONE
+    cmd = gate("seed").check(DriveCommand(1.0, 0.0), points_of(near_ahead), None, 0.0)
+    assert (cmd.speed_mps, cmd.brake, cmd.reason) == (0.0, True, StopReason.SIDE_LEFT)
+
+
+def test_seed_side_cones_without_a_return_see_nothing_near_but_the_front_cone_must():
+    # A 1 m board 2 m ahead spans +-14 degrees: the side cones (20-40 degrees) get no return.
+    front_only = world_scan([((2.0, -0.5), (2.0, 0.5))])
+    assert gate("seed").check(DriveCommand(1.0, 0.0), points_of(front_only), None,
+                              0.0).reason == StopReason.NONE
+    # Short walls beside the car, ending 0.5 m ahead: the front cone gets no return.
+    sides_only = world_scan([((-1.0, 0.6), (0.5, 0.6)), ((-1.0, -0.6), (0.5, -0.6))])
+    angles = np.degrees(sides_only.angles_rad)
+    assert not np.any(sides_only.valid & (np.abs(angles) <= 15.0))
+    assert gate("seed").check(DriveCommand(1.0, 0.0), points_of(sides_only), None,
+                              0.0).reason == StopReason.NO_DATA
+
+
+def test_seed_has_no_latch_and_takes_the_commanded_speed():
+    g = gate("seed")
+    blocked = points_of(world_scan([ahead(0.5)]))
+    clear = points_of(world_scan([ahead(3.0)]))
+    fast = telemetry(4.0, 0.0)  # ignored: the seed takes the command's speed
+    assert g.check(DriveCommand(1.0, 0.0), blocked, fast, 0.0).reason == StopReason.FRONT
+    assert g.check(DriveCommand(1.0, 0.0), clear, fast, 0.025) == DriveCommand(1.0, 0.0)
+    assert g.last.stopping_distance_m == pytest.approx(0.33)
+
+
+# -- the swept footprint -------------------------------------------------------------------------
+
+
+def test_a_wall_beside_a_straight_path_does_not_stop_the_footprint_gate():
+    # The seed's cones stop here (front under 0.8 m with a wall 0.3 m to the side); a straight
+    # path 0.18 m wide each side never touches it.
+    scan = world_scan([wall(0.3, 0.0), wall(0.3, 0.0, left=False), FAR_WALL])
+    cmd = gate("best").check(DriveCommand(2.0, 0.0), points_of(scan), None, 0.0)
+    assert cmd == DriveCommand(2.0, 0.0)
+
+
+def test_an_obstacle_inside_a_turn_is_seen():
+    # A pole 0.45 m ahead and 0.30 m left: outside the straight path (0.18 m each side), but
+    # at 1.5 m/s (0.315 m to stop) the front left corner sweeps over it in a left turn.
+    pole = [((0.45, 0.30), 0.03)]
+    points = points_of(world_scan([FAR_WALL], pole))
+    for steering, stops in ((0.0, False), (0.3, True), (-0.26, False)):
+        cmd = gate("best").check(DriveCommand(1.5, steering), points, None, 0.0)
+        assert (cmd.reason == StopReason.PATH) == stops, steering
+
+
+@pytest.mark.parametrize("front_margin", [0.04, 0.1])
+def test_head_on_the_footprint_gate_stops_at_the_physical_distance(front_margin):
+    # At 2 m/s: 0.06 x 2 + 4 / 10 = 0.52 m past the bumper (0.21 m) and its cushion.
+    threshold = 0.21 + front_margin + 0.52
+    g = gate("custom", safety={"footprint_front_margin_m": front_margin, "latch": False})
+    for distance, stops in ((threshold - 0.01, True), (threshold + 0.01, False)):
+        cmd = g.check(DriveCommand(2.0, 0.0), points_of(world_scan([ahead(distance)])), None, 0.0)
+        assert (cmd.reason == StopReason.PATH) == stops, distance
+
+
+def brute_force_swept(x: float, y: float, box: Footprint, steering: float, distance: float,
+                      inset: float) -> bool:
+    """Is (x, y) inside `box` shrunk by `inset` at any of many poses along the arc?"""
+    k = math.tan(steering) / box.wheelbase_m
+    s = np.linspace(0.0, distance, 4001)
+    heading = k * s
+    if abs(k) < 1e-9:
+        ax, ay = s, np.zeros_like(s)
+    else:
+        ax, ay = np.sin(heading) / k, (1.0 - np.cos(heading)) / k
+    # The rear axle starts at (-rear_axle, 0); the lidar is rear_axle ahead of it, on the heading.
+    c, sn = np.cos(heading), np.sin(heading)
+    lidar_x, lidar_y = ax - box.rear_axle_m + box.rear_axle_m * c, ay + box.rear_axle_m * sn
+    lx = (x - lidar_x) * c + (y - lidar_y) * sn
+    ly = -(x - lidar_x) * sn + (y - lidar_y) * c
+    inside = ((lx >= -box.rear_m + inset) & (lx <= box.front_m - inset)
+              & (np.abs(ly) <= box.half_width_m - inset))
+    return bool(inside.any())
+
+
+CAR = Footprint(0.25, 0.38, 0.18, 0.27, 0.325)
+
+
+@settings(max_examples=150, deadline=None)
+@given(x=st.floats(-0.6, 2.5), y=st.floats(-1.5, 1.5), steering=st.floats(-0.34, 0.34),
+       distance=st.floats(0.0, 2.0))
+def test_swept_mask_agrees_with_brute_force(x, y, steering, distance):
+    hit = bool(swept_mask(np.array([x]), np.array([y]), CAR, steering, distance)[0])
+    if brute_force_swept(x, y, CAR, steering, distance, inset=0.003):
+        assert hit
+    if not brute_force_swept(x, y, CAR, steering, distance, inset=-0.003):
+        assert not hit
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), speed=st.floats(0.05, 4.0), steering=st.floats(-0.4, 0.4),
+       measured=st.none() | st.floats(0.0, 5.0))
+def test_footprint_gate_never_passes_a_point_in_the_swept_footprint(data, speed, steering,
+                                                                     measured):
+    angles = np.sort(np.array(data.draw(st.lists(st.floats(-2.3, 2.3), min_size=1, max_size=12))))
+    ranges = np.array(data.draw(st.lists(st.floats(0.05, 3.0), min_size=angles.size,
+                                         max_size=angles.size)))
+    scan = make_scan(angles, ranges)
+    g = gate("custom", safety={"min_valid_fraction": 0.0})  # best, any coverage
+    tele = None if measured is None else telemetry(measured, 0.0)
+    cmd = g.check(DriveCommand(speed, steering), points_of(scan), tele, 0.0)
+    v = speed if measured is None else max(speed, measured)
+    stop = stopping_distance_m(v, parse_config({}).safety)
+    clipped = min(max(steering, STEERING[0]), STEERING[1])
+    x, y = ranges * np.cos(angles), ranges * np.sin(angles)
+    inside = any(brute_force_swept(px, py, CAR, clipped, stop, inset=0.003)
+                 for px, py in zip(x, y, strict=True))
+    if inside:
+        assert cmd.speed_mps == 0.0 and cmd.brake
+    forward_seen = np.any(np.abs(angles) <= math.pi / 2)
+    outside = not any(brute_force_swept(px, py, CAR, clipped, stop, inset=-0.003)
+                      for px, py in zip(x, y, strict=True))
+    if outside and forward_seen:
+        assert cmd.speed_mps == speed
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.0, 4.0),
+       fov=st.sampled_from([240.0, 270.0]))
+def test_seed_cones_stop_whenever_the_reports_inequality_says_so(seed, speed, fov):
+    rng = np.random.default_rng(seed)
+    angles = beam_angles(fov, 241)
+    ranges = rng.uniform(0.1, 4.0, angles.size)
+    ranges[rng.random(angles.size) < rng.choice([0.2, 0.97])] = np.inf  # no return
+    scan = make_scan(angles, ranges)
+    cmd = gate("seed").check(DriveCommand(speed, 0.0), points_of(scan), None, 0.0)
+    stopping = 0.33 * speed if speed <= 1.5 else 0.85
+    front = cone_distance(scan, -15.0, 15.0)
+    left, right = cone_distance(scan, 20.0, 40.0), cone_distance(scan, -40.0, -20.0)
+    says_stop = speed > 0 and (front == math.inf or front - stopping <= 0.25 or (
+        front < 0.8 and min(left, right) - stopping <= 0.18))
+    assert (cmd.speed_mps == 0.0) == (says_stop or speed == 0.0)
+    assert cmd.brake == says_stop
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), speed=st.floats(-1.0, 4.0),
+       steering=st.floats(-0.4, 0.4), preset=st.sampled_from(["seed", "best"]))
+def test_same_inputs_give_the_same_command(seed, speed, steering, preset):
+    rng = np.random.default_rng(seed)
+    angles = beam_angles(270.0, 1081)
+    scan = make_scan(angles, rng.uniform(0.05, 6.0, angles.size))
+    sequence = [(DriveCommand(speed, steering), i * 0.025) for i in range(5)]
+    runs = []
+    for _ in range(2):
+        g = gate(preset)
+        runs.append([g.check(cmd, points_of(scan), telemetry(speed, t), t) for cmd, t in sequence])
+    assert runs[0] == runs[1]
+
+
+# -- the speed in the stopping distance ----------------------------------------------------------
+
+
+def test_best_takes_the_larger_of_commanded_and_fresh_measured_speed():
+    g = gate("best")
+    clear = points_of(world_scan([ahead(5.0)]))
+    g.check(DriveCommand(1.0, 0.0), clear, telemetry(3.0, 0.0), 0.05)
+    assert g.last.assumed_speed_mps == pytest.approx(3.0)
+    g.check(DriveCommand(2.0, 0.0), clear, telemetry(0.5, 0.1), 0.1)
+    assert g.last.assumed_speed_mps == pytest.approx(2.0)
+
+
+def test_best_with_stale_or_missing_telemetry_assumes_the_last_speed_let_through():
+    g = gate("best")
+    clear = points_of(world_scan([ahead(5.0)]))
+    g.check(DriveCommand(2.5, 0.0), clear, None, 0.0)
+    g.check(DriveCommand(0.5, 0.0), clear, None, 0.025)
+    assert g.last.assumed_speed_mps == pytest.approx(2.5)
+    g.check(DriveCommand(0.5, 0.0), clear, telemetry(1.0, 0.0), 1.0)  # 1 s old: stale
+    assert g.last.assumed_speed_mps == pytest.approx(1.0)  # 0.5 let through, 1.0 last seen
+    g.check(DriveCommand(3.0, 0.0), clear, telemetry(2.8, 2.0), 2.0)  # fresh again
+    assert g.last.assumed_speed_mps == pytest.approx(3.0)
+    # A stop does not make the car slower in the gate's eyes: 3 m/s is still assumed.
+    assert g.check(DriveCommand(0.5, 0.0), points_of(world_scan([ahead(0.5)])), None,
+                   2.025).reason == StopReason.PATH
+    g.check(DriveCommand(0.5, 0.0), clear, telemetry(0.0, 0.0), 3.0)  # stale
+    assert g.last.assumed_speed_mps == pytest.approx(3.0)
+
+
+# -- the latch -----------------------------------------------------------------------------------
+
+
+def test_best_stop_holds_until_the_path_has_been_clear_for_the_release_time():
+    g = gate("best")  # release after 0.3 s clear
+    blocked = points_of(world_scan([ahead(0.4)]))
+    clear = points_of(world_scan([ahead(5.0)]))
+    go = DriveCommand(1.0, 0.0)
+    assert g.check(go, blocked, None, 0.0).reason == StopReason.PATH
+    t = 0.025
+    while t < 0.3:
+        cmd = g.check(go, clear, None, t)
+        assert (cmd.speed_mps, cmd.reason) == (0.0, StopReason.PATH), t
+        assert g.last.latched
+        t += 0.025
+    assert g.check(go, clear, None, 0.325) == go
+    assert not g.last.latched
+
+
+def test_best_release_needs_the_extra_margin_so_it_never_chatters():
+    # The obstacle wanders +-1 cm round the stopping threshold, as lidar noise would move it.
+    threshold = 0.21 + 0.04 + stopping_distance_m(1.0, parse_config({}).safety)
+    for preset, most_stops in (("best", 1), ("seed", None)):
+        g = gate(preset)
+        stops, was_stopped = 0, False
+        for i in range(200):
+            distance = threshold + (0.01 if i % 2 else -0.01)
+            if preset == "seed":
+                distance = 0.25 + 0.33 + (0.01 if i % 2 else -0.01)
+            cmd = g.check(DriveCommand(1.0, 0.0), points_of(world_scan([ahead(distance)])), None,
+                          i * 0.025)
+            stopped = cmd.speed_mps == 0.0
+            stops += stopped and not was_stopped
+            was_stopped = stopped
+        if most_stops is None:
+            assert stops == 100  # the seed chatters: every other scan
+        else:
+            assert stops == most_stops
+
+
+def test_reverse_passes_even_when_blocked_ahead():
+    g = gate("best")
+    blocked = points_of(world_scan([ahead(0.3)]))
+    assert g.check(DriveCommand(1.0, 0.0), blocked, None, 0.0).reason == StopReason.PATH
+    assert g.check(DriveCommand(-0.5, 0.1), blocked, None, 0.025) == DriveCommand(-0.5, 0.1)
+
+
+# -- fail-safe inputs ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("preset", ["seed", "best"])
+@pytest.mark.parametrize("case", ["all_invalid", "all_nan", "empty", "too_few"])
+def test_unusable_scans_stop_with_no_data(preset, case):
+    angles = beam_angles()
+    ranges = np.full(angles.size, 2.0)
+    if case == "all_invalid":
+        scan = make_scan(angles, np.full(angles.size, np.inf))
+    elif case == "all_nan":
+        scan = Scan(np.full(angles.size, np.nan, np.float32), angles, np.ones(angles.size, bool),
+                    0.0, 0.0)
+    elif case == "empty":
+        scan = make_scan(np.empty(0), np.empty(0))
+    else:
+        # Only every tenth beam usable: a tenth of the forward half plane, and no cone empty.
+        ranges[np.arange(angles.size) % 10 != 0] = np.inf
+        scan = make_scan(angles, ranges)
+    cmd = gate(preset).check(DriveCommand(1.0, 0.0), points_of(scan), None, 0.0)
+    expected = StopReason.NONE if (case == "too_few" and preset == "seed") else StopReason.NO_DATA
+    assert cmd.reason == expected
+    assert cmd.speed_mps == (1.0 if expected is StopReason.NONE else 0.0)
+
+
+@pytest.mark.parametrize("bad", [DriveCommand(math.nan, 0.0), DriveCommand(1.0, math.inf)])
+def test_a_non_finite_desired_command_is_a_stop(bad):
+    cmd = gate("best").check(bad, points_of(world_scan([ahead(5.0)])), None, 0.0)
+    assert (cmd.speed_mps, cmd.brake, cmd.reason) == (0.0, True, StopReason.BAD_COMMAND)
+
+
+@pytest.mark.parametrize("fov", [240.0, 270.0])
+@pytest.mark.parametrize("preset", ["seed", "best"])
+def test_240_and_270_degree_scans_gate_alike(fov, preset):
+    count = int(fov * 4) + 1
+    for distance, reason in ((0.4, StopReason.FRONT if preset == "seed" else StopReason.PATH),
+                             (3.0, StopReason.NONE)):
+        scan = world_scan([ahead(distance)], fov_deg=fov, count=count)
+        assert gate(preset).check(DriveCommand(1.0, 0.0), points_of(scan), None, 0.0).reason \
+            == reason
+
+
+def test_steering_is_clipped_to_what_the_servo_reaches():
+    g = gate("best")
+    clear = points_of(world_scan([ahead(8.0)]))
+    assert g.check(DriveCommand(0.5, 1.0), clear, None, 0.0).steering_rad == STEERING[1]
+    assert g.check(DriveCommand(0.5, -1.0), clear, None, 0.0).steering_rad == STEERING[0]

@@ -1,0 +1,233 @@
+"""The wall follower, stage by stage: slicing by angle, the fit, the PID, the speed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from racecar.command import StopReason
+from racecar.config import Config, FitMethod, FollowSide, parse_config
+from racecar.geometry import ScanPoints
+from racecar.wall_follower import FollowMode, Pid, WallFollower, fit_line, wall_angle
+from synthetic_scans import beam_angles, cast, make_scan, wall, world_scan
+
+STEERING = (-0.2634, 0.3135)  # what the MIT/F1TENTH servo limits give
+
+
+def points_of(scan) -> ScanPoints:
+    points = ScanPoints()
+    points.update(scan)
+    return points
+
+
+def follower(preset: str = "best", **sections: dict) -> WallFollower:
+    return WallFollower(parse_config({"preset": preset, **sections}), STEERING)
+
+
+# -- the fit -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", list(FitMethod))
+@pytest.mark.parametrize("left,distance,angle_deg", [
+    (True, 0.5, 0.0), (True, 0.5, 10.0), (True, 1.2, -25.0), (False, 0.7, -15.0),
+    (False, 0.3, 30.0),
+])
+def test_a_wall_at_known_distance_and_angle_is_measured(method, left, distance, angle_deg):
+    side = "left" if left else "right"
+    wf = WallFollower(dataclasses.replace(
+        Config(), drive=dataclasses.replace(Config().drive, side=FollowSide(side)),
+        wall_follow=dataclasses.replace(Config().wall_follow, fit=method, lookahead_m=0.0)),
+        STEERING)
+    est = wf.estimate(points_of(world_scan([wall(distance, math.radians(angle_deg), left)])))
+    assert est is not None
+    assert est.distance_m == pytest.approx(distance, abs=1e-5)
+    assert est.angle_rad == pytest.approx(math.radians(angle_deg), abs=1e-5)
+    assert est.ahead_m == est.distance_m  # no lookahead
+
+
+def test_lookahead_predicts_the_distance_ahead_along_the_heading():
+    # A left wall 0.5 m away turning 10 degrees to the left: 0.7 m ahead the car is
+    # 0.5 + 0.7 sin(10 deg) from it, measured perpendicular to the wall.
+    wf = follower("best")
+    est = wf.estimate(points_of(world_scan([wall(0.5, math.radians(10.0))])))
+    assert est is not None
+    assert est.ahead_m == pytest.approx(0.5 + 0.7 * math.sin(math.radians(10.0)), abs=1e-5)
+
+
+def test_fit_degenerate_cases_have_defined_outcomes():
+    one = np.array([1.0])
+    assert fit_line(one, one, FitMethod.OLS) is None  # fewer than two points
+    same = np.array([1.0, 1.0, 1.0])
+    assert fit_line(same, same, FitMethod.TLS) is None  # all at one place
+    x, y = np.array([1.0, 1.0, 1.0]), np.array([-1.0, 0.0, 1.0])  # the line x = 1
+    assert fit_line(x, y, FitMethod.OLS) is None  # vertical: y-on-x cannot represent it
+    nx, ny, d = fit_line(x, y, FitMethod.TLS)
+    assert (d, abs(wall_angle(nx, ny))) == pytest.approx((1.0, math.pi / 2))
+
+
+# -- slicing -------------------------------------------------------------------------------------
+
+
+def test_a_corner_ahead_switches_slicing_to_join_the_front():
+    side_wall = wall(0.5, 0.0)
+    wf = follower("seed")
+    angles = beam_angles()
+    third = math.radians(270.0) / 3.0
+    left = angles > angles[0] + 2 * third
+    front = ~left & (angles >= angles[0] + third)
+    far = wf.estimate(points_of(world_scan([side_wall, ((3.0, -5.0), (3.0, 5.0))])))
+    # Seed: corner when median(front) < 2.0 x 0.5 m. A front wall 0.6 m ahead is a corner.
+    near = wf.estimate(points_of(world_scan([side_wall, ((0.6, -5.0), (0.6, 5.0))])))
+    assert far is not None and near is not None
+    assert not far.corner and far.distance_m == pytest.approx(0.5, abs=1e-5)
+    assert far.points == math.ceil(0.5 * np.count_nonzero(left))
+    assert near.corner
+    assert near.points == math.ceil(0.5 * np.count_nonzero(left | front))
+    # The closest half now holds front points: the fitted wall is nearer and angled right.
+    assert near.distance_m < 0.49 and near.angle_rad < -0.05
+
+
+def test_the_side_away_from_the_wall_is_discarded():
+    # A right wall nearer than the left one must not change the left wall's estimate.
+    wf = follower("seed")
+    est = wf.estimate(points_of(world_scan([wall(0.6, 0.0), wall(0.2, 0.0, left=False)])))
+    assert est is not None and est.distance_m == pytest.approx(0.6, abs=1e-5)
+
+
+def test_slicing_is_by_angle_not_by_index():
+    # Beams dense on the right: the last third of the indices reaches round to +9 degrees and
+    # so includes a box 0.45 m away at 10-30 degrees, nearer than the wall; the left third
+    # by angle (45-135 degrees) does not. (The box is not a corner: the front's median range is
+    # the far right wall's.)
+    angles = np.concatenate((np.linspace(-3 * math.pi / 4, math.pi / 4, 900, endpoint=False),
+                             np.linspace(math.pi / 4, 3 * math.pi / 4, 181)))
+    a, b = math.radians(10.0), math.radians(30.0)
+    box = ((0.45 * math.cos(a), 0.45 * math.sin(a)), (0.45 * math.cos(b), 0.45 * math.sin(b)))
+    ranges = cast(angles, [wall(0.5, 0.0), wall(2.0, 0.0, left=False), box])
+    est = follower("seed").estimate(points_of(make_scan(angles, ranges)))
+    assert est is not None and not est.corner
+    assert est.distance_m == pytest.approx(0.5, abs=1e-5)
+
+
+@pytest.mark.parametrize("fov", [180.0, 240.0, 270.0])
+def test_any_field_of_view_slices_into_thirds(fov):
+    est = follower("seed").estimate(points_of(world_scan([wall(0.5, 0.0)], fov_deg=fov,
+                                                         count=int(fov * 4) + 1)))
+    assert est is not None and est.distance_m == pytest.approx(0.5, abs=1e-5)
+
+
+def test_nan_and_invalid_ranges_are_ignored():
+    scan = world_scan([wall(0.5, 0.0)])
+    ranges = scan.ranges_m.copy()
+    ranges[::7] = np.nan  # marked valid, but not a distance
+    ranges[3::7] = 0.01  # garbage under invalid beams
+    valid = scan.valid.copy()
+    valid[3::7] = False
+    est = follower("seed").estimate(points_of(dataclasses.replace(scan, ranges_m=ranges,
+                                                                  valid=valid)))
+    assert est is not None and est.distance_m == pytest.approx(0.5, abs=1e-5)
+
+
+@pytest.mark.parametrize("preset", ["seed", "best"])
+def test_no_wall_is_a_braking_stop_never_a_crash(preset):
+    wf = follower(preset)
+    angles = beam_angles()
+    for ranges in (np.full(angles.size, np.inf), np.full(angles.size, np.nan)):
+        cmd = wf.step(points_of(make_scan(angles, ranges)), 0.0, held=False)
+        assert (cmd.speed_mps, cmd.brake, cmd.reason) == (0.0, True, StopReason.NO_WALL)
+        assert wf.mode is FollowMode.LOST and wf.last is None
+    empty = make_scan(np.empty(0), np.empty(0))
+    assert wf.step(points_of(empty), 0.0, held=False).reason == StopReason.NO_WALL
+
+
+# -- the PID -------------------------------------------------------------------------------------
+
+
+def test_seed_pid_steps_worked_by_hand():
+    pid = Pid(parse_config({"preset": "seed"}).pid, -1.0, 1.0)
+    # dt is the assumed 0.025 s whatever the timestamps say.
+    # 1: I = 0.1 x 0.025 = 0.0025; u = 0.8 x 0.1 + 0.2 x 0.0025 + 0 (no previous error)
+    assert pid.update(0.1, 0.6, 0.0) == pytest.approx(0.0805)
+    # 2: I = 0.0075; D = (0.2 - 0.1) / 0.025 = 4; u = 0.16 + 0.0015 + 0.12
+    assert pid.update(0.2, 0.7, 5.0) == pytest.approx(0.2815)
+    # 3: no output limit in the seed: e = 3 gives far more than any servo can do.
+    assert pid.update(3.0, 3.5, 6.0) > 2.0
+
+
+def test_best_pid_steps_worked_by_hand():
+    pid = Pid(parse_config({"preset": "best"}).pid, -0.3, 0.3)  # kp 1, ki 0.1, kd 0.03, tau 0.05
+    # 1: first sample: no dt yet, so no integral and no derivative.
+    assert pid.update(0.1, 0.6, 10.0) == pytest.approx(0.1)
+    # 2: dt 0.05: I = 0.01; rate = (0.7 - 0.6) / 0.05 = 2; filter 0.05 / (0.05 + 0.05) -> D = 1
+    assert pid.update(0.2, 0.7, 10.05) == pytest.approx(0.2 + 0.001 + 0.03)
+    # 3: rate 16, D = 1 + 0.5 x 15 = 8.5: u = 1.0 + 0.006 + 0.255, limited to 0.3
+    assert pid.update(1.0, 1.5, 10.10) == pytest.approx(0.3)
+    assert pid.derivative == pytest.approx(8.5)
+    # 4: a gap over max_dt_s (0.2 s): the derivative restarts and nothing is integrated.
+    integral = pid.integral
+    assert pid.update(0.0, 0.5, 11.0) == pytest.approx(0.1 * integral)
+    assert (pid.integral, pid.derivative) == (integral, 0.0)
+
+
+def test_best_pid_integral_is_clamped():
+    pid = Pid(parse_config({"preset": "best"}).pid, -0.3, 0.3)
+    for i in range(400):
+        pid.update(1.0, 1.5, i * 0.025)
+    assert pid.integral == pytest.approx(0.5)  # 400 x 0.025 s x 1 m would be 10 m s
+
+
+@pytest.mark.parametrize("side,measured,sign", [
+    ("left", 0.8, 1), ("left", 0.3, -1), ("right", 0.8, -1), ("right", 0.3, 1)])
+def test_steering_sign_left_positive_toward_the_wall_when_too_far(side, measured, sign):
+    wf = follower("seed", drive={"side": side})
+    cmd = wf.step(points_of(world_scan([wall(measured, 0.0, left=side == "left")])), 0.0, False)
+    assert math.copysign(1.0, cmd.steering_rad) == sign
+    # One seed step: u = kp e + ki (e x 0.025 s), steering = u for a left wall, -u for a right.
+    side_sign = 1.0 if side == "left" else -1.0
+    assert cmd.steering_rad == pytest.approx(side_sign * (0.8 + 0.2 * 0.025) * (measured - 0.5),
+                                             rel=1e-4)
+
+
+def test_best_resets_the_pid_after_a_hold():
+    drifting = [points_of(world_scan([wall(0.5 + 0.01 * i, 0.0)], time_s=0.025 * i))
+                for i in range(10)]
+    wf = follower("best")
+    for i, pts in enumerate(drifting[:8]):
+        wf.step(pts, 0.025 * i, held=i == 7)
+    resumed = wf.step(drifting[8], 0.2, held=False)
+    fresh = follower("best").step(drifting[8], 0.2, held=False)
+    assert wf.mode is FollowMode.FOLLOW
+    assert resumed == fresh
+
+
+# -- speed ---------------------------------------------------------------------------------------
+
+
+def test_seed_speed_is_the_configured_speed():
+    cmd = follower("seed", drive={"speed_mps": 2.0}).step(
+        points_of(world_scan([wall(0.5, 0.0), ((0.9, -3.0), (0.9, 3.0))])), 0.0, False)
+    assert cmd.speed_mps == 2.0
+
+
+def test_best_slows_for_an_obstacle_ahead():
+    # Free way 1.0 m ahead: v = sqrt(2 x 1.5 x (1.0 - 0.21 - 0.5)).
+    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+        points_of(world_scan([wall(0.5, 0.0), ((1.0, -0.1), (1.0, 0.1))])), 0.0, False)
+    assert cmd.speed_mps == pytest.approx(math.sqrt(2 * 1.5 * 0.29), rel=1e-6)
+
+
+def test_best_slows_for_a_full_lock_turn():
+    # The wall 2 m away saturates the steering at +0.3135 rad: v = sqrt(3.0 x 0.325 / tan 0.3135).
+    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+        points_of(world_scan([wall(2.0, 0.0)])), 0.0, False)
+    assert cmd.steering_rad == pytest.approx(0.3135)
+    assert cmd.speed_mps == pytest.approx(math.sqrt(3.0 * 0.325 / math.tan(0.3135)), rel=1e-6)
+
+
+def test_best_speed_never_goes_below_the_minimum():
+    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+        points_of(world_scan([wall(0.5, 0.0), ((0.4, -0.1), (0.4, 0.1))])), 0.0, False)
+    assert cmd.speed_mps == 0.3
