@@ -1,0 +1,338 @@
+"""`racecar run`: the daemon that drives the car. One asyncio process, one path to the motor.
+
+    Hokuyo ─on_scan─▶ newest-wins slot ─▶ Supervisor (may the car move?) ─▶ MotorOutput.drive
+                                                                           (pipeline → gate → VESC)
+    VESC ─on_telemetry─▶ latest Telemetry (the gate's measured speed)
+    tick timer ─▶ keep-alive (repeat a fresh decision, else brake), status line, WATCHDOG=1
+
+What it owns: the wiring, the timers, the signals (SIGTERM/SIGINT stop, SIGHUP reloads the
+config), sd_notify, and the log lines a person reads in the journal: one per state change and a
+status line a second, never one per scan. What it must not do: decide how the car moves (the
+pipeline and its gate do) or write to the VESC (only `MotorOutput` does).
+
+Every scan is handled as it arrives; scans that arrive while one is waiting replace it, so the
+newest data always wins and latency never builds up. Whatever goes wrong ends in a brake: a lost
+or stale lidar, a lost VESC (nothing to brake with then, but the daemon keeps reopening it), a
+signal, or an unhandled exception, after which the process exits 1 so systemd restarts it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import statistics
+import time
+from collections.abc import Callable, Coroutine
+from pathlib import Path
+from typing import Any
+
+from drivers.hokuyo import Hokuyo
+from drivers.hokuyo import LinkState as LidarState
+from drivers.types import Scan, Telemetry
+from drivers.vesc_link import LinkState as VescState
+from drivers.vesc_link import VescLink
+from racecar.actuation import measured_speed_mps
+from racecar.command import StopReason
+from racecar.config import Config, load_config
+from racecar.errors import ConfigError
+from racecar.motor import MotorOutput
+from racecar.pipeline import Pipeline
+from racecar.sdnotify import Notifier
+from racecar.supervisor import Health, Supervisor
+
+_LOGGER = logging.getLogger("racecar")
+
+EXIT_OK = 0
+EXIT_CRASH = 1
+LOG_LEVEL = logging.INFO  # state changes and the status line are the journal's content
+
+# Until the lidar's PP reply says otherwise, assume the slowest supported sensor (URG-04LX).
+_UNKNOWN_SCAN_PERIOD_S = 0.1
+
+
+class Daemon:
+    """The running car. `run()` returns the process's exit code."""
+
+    def __init__(self, config: Config, config_path: Path | None,
+                 notifier: Notifier | None = None) -> None:
+        self._config = config
+        self._config_path = config_path
+        self._notify = notifier or Notifier()
+        self._supervisor = Supervisor(config.daemon, _UNKNOWN_SCAN_PERIOD_S)
+        self._pipeline = Pipeline(config)
+        self._telemetry: Telemetry | None = None
+        self._pending: Scan | None = None
+        self._lidar: Hokuyo | None = None
+        self._vesc: VescLink | None = None
+        self._motor: MotorOutput | None = None
+        self._tasks: dict[str, asyncio.Task[None]] = {}
+        self._done: asyncio.Future[int] | None = None
+        self._ready_sent = False
+        self._shown = ("", "")  # (health line, gate line) last logged
+        self._status = _StatusWindow()
+        self._next_watchdog_s = 0.0
+        self._next_status_s = 0.0
+
+    # --- life cycle ------------------------------------------------------------------------
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        self._done = loop.create_future()
+        loop.set_exception_handler(self._on_loop_exception)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self._finish, EXIT_OK, f"signal {sig.name}")
+        loop.add_signal_handler(signal.SIGHUP, self._reload)
+        self._start_vesc()
+        self._start_lidar()
+        _LOGGER.info("started: lidar %s, vesc %s, preset %s, mode %s", self._config.lidar.port,
+                     self._config.vesc.port, self._config.preset.value,
+                     self._config.drive.mode.value)
+        self._tick()
+        try:
+            code = await self._done
+        finally:
+            await self._shutdown()
+        return code
+
+    def _finish(self, code: int, why: str) -> None:
+        assert self._done is not None
+        if not self._done.done():
+            _LOGGER.log(logging.INFO if code == EXIT_OK else logging.ERROR, "stopping: %s", why)
+            self._stop_motor(f"stopping: {why}")
+            self._done.set_result(code)
+
+    async def _shutdown(self) -> None:
+        self._notify.stopping()
+        if self._motor is not None:
+            self._motor.centre("shutdown", time.monotonic())
+        for task in self._tasks.values():
+            task.cancel()
+        await asyncio.gather(*self._tasks.values(), return_exceptions=True)
+        self._notify.close()
+
+    def _on_loop_exception(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        loop.default_exception_handler(context)
+        self._finish(EXIT_CRASH, f"unhandled error: {context.get('exception') or context['message']}")
+
+    def _spawn(self, name: str, coro: Coroutine[Any, Any, None]) -> None:
+        task = asyncio.get_running_loop().create_task(coro, name=name)
+        task.add_done_callback(self._task_ended)
+        self._tasks[name] = task
+
+    def _task_ended(self, task: asyncio.Task[None]) -> None:
+        # The drivers' run() only ever ends by cancellation; anything else is a crash.
+        if not task.cancelled() and task.exception() is not None:
+            self._finish(EXIT_CRASH, f"{task.get_name()} failed: {task.exception()!r}")
+
+    def _start_lidar(self) -> None:
+        cfg = self._config.lidar
+        self._lidar = Hokuyo(cfg.port, on_scan=self._on_scan, on_state=self._on_lidar_state,
+                             baudrate=cfg.baudrate, answer_timeout_s=cfg.answer_timeout_s,
+                             stall_periods=cfg.stall_timeout_scans,
+                             backoff_max_s=cfg.reopen_backoff_max_s)
+        self._spawn("lidar", self._lidar.run())
+
+    def _start_vesc(self) -> None:
+        cfg = self._config.vesc
+        self._vesc = VescLink(cfg.port, on_telemetry=self._on_telemetry,
+                              on_state=self._on_vesc_state, poll_rate_hz=cfg.telemetry_rate_hz,
+                              telemetry_timeout_s=cfg.telemetry_timeout_s,
+                              answer_timeout_s=cfg.answer_timeout_s,
+                              backoff_max_s=max(cfg.reopen_backoff_max_s, 0.1),
+                              baudrate=cfg.baudrate)
+        self._motor = MotorOutput(self._vesc, self._config.actuation, cfg.telemetry_timeout_s,
+                                  fresh_for_s=self._supervisor.stale_after_s)
+        self._spawn("vesc", self._vesc.run())
+
+    async def _restart(self, name: str, start: Callable[[], None]) -> None:
+        task = self._tasks.pop(name)
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        start()
+
+    # --- config reload (SIGHUP) ------------------------------------------------------------
+
+    def _reload(self) -> None:
+        if self._config_path is None:
+            _LOGGER.warning("reload: no config file to reload (running on built-in defaults)")
+            return
+        self._notify.reloading()
+        try:
+            new = load_config(self._config_path)
+        except ConfigError as err:
+            _LOGGER.error("reload rejected, running config kept: %s", err)
+            self._notify.reloaded(f"reload rejected: {err}")
+            return
+        old, self._config = self._config, new
+        # Swapped between two scans (this runs in the loop, as scans do), and whole.
+        self._supervisor = Supervisor(new.daemon, self._supervisor_period())
+        self._pipeline = Pipeline(new)
+        loop = asyncio.get_running_loop()
+        if new.vesc != old.vesc or new.actuation != old.actuation:
+            loop.create_task(self._restart("vesc", self._start_vesc))
+        if new.lidar != old.lidar:
+            loop.create_task(self._restart("lidar", self._start_lidar))
+        else:
+            self._on_lidar_state(self._lidar.state if self._lidar else LidarState.LOST, "reload")
+        if self._vesc is not None and new.vesc == old.vesc:
+            self._on_vesc_state(self._vesc.state, "reload")
+        _LOGGER.info("config reloaded from %s: preset %s, mode %s, speed %.2f m/s",
+                     self._config_path, new.preset.value, new.drive.mode.value,
+                     new.drive.speed_mps)
+        self._notify.reloaded("config reloaded")
+
+    def _supervisor_period(self) -> float:
+        params = self._lidar.params if self._lidar is not None else None
+        return params.scan_period_s if params is not None else _UNKNOWN_SCAN_PERIOD_S
+
+    # --- device callbacks ------------------------------------------------------------------
+
+    def _on_lidar_state(self, state: LidarState, reason: str) -> None:
+        streaming = state is LidarState.STREAMING
+        if streaming:
+            self._supervisor.set_scan_period(self._supervisor_period())
+            if self._motor is not None:
+                self._motor.fresh_for_s = self._supervisor.stale_after_s
+        self._supervisor.lidar(streaming, f"{state.value} ({reason})")
+        if not streaming:
+            self._stop_motor(self._supervisor.reason)
+        self._maybe_ready()
+        self._log_state()
+
+    def _on_vesc_state(self, state: VescState, reason: str) -> None:
+        self._supervisor.vesc(state in (VescState.READY, VescState.STALE), reason)
+        self._supervisor.telemetry(state is VescState.READY)
+        self._maybe_ready()
+        self._log_state()
+
+    def _on_telemetry(self, telemetry: Telemetry) -> None:
+        self._telemetry = telemetry
+
+    def _maybe_ready(self) -> None:
+        if self._ready_sent or self._lidar is None or self._vesc is None:
+            return
+        if self._lidar.state is LidarState.STREAMING and self._vesc.state is VescState.READY:
+            self._ready_sent = True
+            params = self._lidar.params
+            self._notify.ready(f"lidar {params.model if params else '?'}, VESC {self._vesc.firmware}")
+
+    # --- the control step ------------------------------------------------------------------
+
+    def _on_scan(self, scan: Scan) -> None:
+        if self._pending is not None:
+            self._status.replaced += 1
+        else:
+            asyncio.get_running_loop().call_soon(self._process)
+        self._pending = scan
+
+    def _process(self) -> None:
+        scan, self._pending = self._pending, None
+        if scan is None or self._motor is None:
+            return
+        now = time.monotonic()
+        was_armed = self._supervisor.health is Health.ARMED
+        problem = self._supervisor.scan(scan, now)
+        verdict = self._supervisor.verdict(now)
+        if verdict.may_drive and not was_armed:
+            self._pipeline = Pipeline(self._config)  # start clean: no integral from before
+        if not verdict.may_drive:
+            self._motor.stop(verdict.reason, now)
+        elif not problem:
+            self._motor.drive(self._pipeline, scan, self._telemetry, now,
+                              self._supervisor.speed_limit_mps())
+            self._status.latencies_s.append(time.monotonic() - scan.host_time_s)
+        self._status.scans += 1
+        self._log_state()
+
+    def _stop_motor(self, reason: str) -> None:
+        if self._motor is not None:
+            self._motor.stop(reason, time.monotonic())
+
+    def _tick(self) -> None:
+        """Every `tick_s`: keep the VESC fed, judge staleness, ping the watchdog, log status."""
+        loop = asyncio.get_running_loop()
+        now = time.monotonic()
+        cfg = self._config.daemon
+        verdict = self._supervisor.verdict(now)
+        if self._motor is not None and now - self._motor.last_write_s >= cfg.keepalive_after_s:
+            if verdict.may_drive:
+                self._motor.keepalive(now)
+            else:
+                self._motor.stop(verdict.reason, now)
+        self._log_state()
+        interval = self._notify.watchdog_interval_s()
+        if interval is not None and now >= self._next_watchdog_s:
+            self._notify.watchdog()
+            self._next_watchdog_s = now + interval
+        if now >= self._next_status_s:
+            if self._next_status_s:
+                self._log_status(now)
+            self._next_status_s = now + cfg.status_period_s
+        loop.call_at(loop.time() + cfg.keepalive_after_s / 4.0, self._tick)
+
+    # --- what a person reads in the journal ------------------------------------------------
+
+    def _log_state(self) -> None:
+        sup = self._supervisor
+        health = "armed" if sup.health is Health.ARMED else f"{sup.health.value}: {sup.reason}"
+        verdict = self._pipeline.verdict
+        gate = "" if verdict.reason is StopReason.NONE else f"gate stop: {verdict.reason.value}"
+        if (health, gate) == self._shown:
+            return
+        if health != self._shown[0]:
+            _LOGGER.log(logging.WARNING if sup.health is Health.HELD else logging.INFO, "%s", health)
+        if gate != self._shown[1]:
+            _LOGGER.warning("%s", gate) if gate else _LOGGER.info("gate clear")
+        self._shown = (health, gate)
+
+    def _log_status(self, now: float) -> None:
+        window, self._status = self._status, _StatusWindow()
+        last = self._motor.last if self._motor is not None else None
+        speed = last.command.speed_mps if last is not None else 0.0
+        steering = last.command.steering_rad if last is not None else 0.0
+        measured = (f"{measured_speed_mps(self._telemetry, self._config.actuation):.2f}"
+                    if self._telemetry is not None else "none")
+        line = (f"scans {window.scans / self._config.daemon.status_period_s:.1f}/s "
+                f"(replaced {window.replaced}), latency {window.describe()}, "
+                f"speed {speed:.2f} m/s (measured {measured}), steering {steering:+.3f} rad, "
+                f"{self._shown[0]}{', ' + self._shown[1] if self._shown[1] else ''}")
+        _LOGGER.info("status: %s", line)
+        self._notify.status(line)
+
+
+class _StatusWindow:
+    """What happened since the last status line."""
+
+    def __init__(self) -> None:
+        self.scans = 0
+        self.replaced = 0
+        self.latencies_s: list[float] = []
+
+    def describe(self) -> str:
+        if not self.latencies_s:
+            return "none"
+        return (f"median {statistics.median(self.latencies_s) * 1e3:.2f} ms, "
+                f"max {max(self.latencies_s) * 1e3:.2f} ms")
+
+
+# --- the `racecar run` command ---------------------------------------------------------------
+
+
+def add_arguments(parser: Any) -> None:
+    parser.add_argument("--config", type=Path, default=None,
+                        help="config file (default /etc/racecar/config.toml, else the repo's)")
+
+
+def run(args: Any) -> int:
+    from racecar.cli import EXIT_CONFIG, default_config_path
+
+    path = args.config or default_config_path()
+    try:
+        config = load_config(path) if path is not None else Config()
+    except ConfigError as err:
+        _LOGGER.error("config: %s", err)
+        return EXIT_CONFIG
+    if path is None:
+        _LOGGER.warning("no config file found: running on built-in defaults")
+    return asyncio.run(Daemon(config, path).run())

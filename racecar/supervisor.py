@@ -1,0 +1,121 @@
+"""Whether the car may move at all, judged from the health of its inputs. Pure: no I/O, no clock.
+
+The gate (`racecar.safety`) judges what the lidar shows; this judges whether the lidar and the
+VESC can be believed. The car may drive only while:
+
+- both devices have answered (lidar streaming, VESC connected);
+- the last healthy scan is younger than `stale_scan_periods` scan periods (a scan is healthy when
+  its sensor timestamp advanced and at least `min_valid_fraction` of its beams are valid);
+- after start-up and after any of the above failed, `healthy_scans_to_arm` healthy scans in a
+  row have arrived since.
+
+Telemetry is not needed to drive, but while it is missing or stale the daemon caps the speed at
+`stale_telemetry_speed_mps` (the gate separately assumes the worse of commanded and measured
+speed).
+
+Every method takes the time it is asked about (`now_s`, monotonic seconds) so the daemon, the
+simulator and the tests drive it the same way. It never touches a port and never writes a
+command; it only says yes or no, and why.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from drivers.types import Scan
+from racecar.config import DaemonConfig
+
+
+class Health(str, enum.Enum):
+    STARTING = "starting"  # waiting for both devices and a run of healthy scans
+    ARMED = "armed"  # inputs are healthy: the pipeline's gated command goes to the motor
+    HELD = "held"  # an input failed: brake until it recovers and a healthy run has arrived
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    may_drive: bool
+    reason: str  # why not, or "" when it may
+
+
+class Supervisor:
+    """The health state machine; see the module docstring for the rules."""
+
+    def __init__(self, cfg: DaemonConfig, scan_period_s: float) -> None:
+        self._cfg = cfg
+        self._scan_period_s = scan_period_s
+        self.health = Health.STARTING
+        self.reason = "waiting for the lidar and the VESC"
+        self._lidar_up = False
+        self._vesc_up = False
+        self._telemetry_fresh = False
+        self._last_sensor_time_s: float | None = None
+        self._last_healthy_s: float | None = None
+        self._healthy_run = 0
+
+    @property
+    def stale_after_s(self) -> float:
+        return self._cfg.stale_scan_periods * self._scan_period_s
+
+    def set_scan_period(self, scan_period_s: float) -> None:
+        """The lidar's period from its PP reply, known only once it has answered."""
+        self._scan_period_s = scan_period_s
+
+    def lidar(self, up: bool, reason: str) -> None:
+        self._lidar_up = up
+        if not up:
+            self._hold(f"lidar: {reason}")
+
+    def vesc(self, up: bool, reason: str) -> None:
+        self._vesc_up = up
+        if not up:
+            self._hold(f"vesc: {reason}")
+
+    def telemetry(self, fresh: bool) -> None:
+        self._telemetry_fresh = fresh
+
+    def speed_limit_mps(self) -> float | None:
+        """The cap on commanded speed while telemetry is missing or stale; None when fresh."""
+        return None if self._telemetry_fresh else self._cfg.stale_telemetry_speed_mps
+
+    def scan(self, scan: Scan, now_s: float) -> str:
+        """Judge one scan as it arrives: "" when healthy, else what is wrong with it.
+
+        An unhealthy scan must not be driven on, but it does not stop the car by itself: the
+        car is held once no healthy scan has come for `stale_after_s` (see `verdict`).
+        """
+        problem = self._scan_problem(scan)
+        self._last_sensor_time_s = scan.sensor_time_s
+        if problem:
+            self._healthy_run = 0
+            return problem
+        self._last_healthy_s = now_s
+        self._healthy_run += 1
+        if (self.health is not Health.ARMED and self._lidar_up and self._vesc_up
+                and self._healthy_run >= self._cfg.healthy_scans_to_arm):
+            self.health = Health.ARMED
+            self.reason = ""
+        return ""
+
+    def verdict(self, now_s: float) -> Verdict:
+        """May the car drive now? Holds the car when the last healthy scan is too old."""
+        if self.health is Health.ARMED:
+            if self._last_healthy_s is None or now_s - self._last_healthy_s > self.stale_after_s:
+                self._hold(f"lidar: no healthy scan for {self.stale_after_s * 1e3:.0f} ms")
+        return Verdict(self.health is Health.ARMED, self.reason)
+
+    def _scan_problem(self, scan: Scan) -> str:
+        if self._last_sensor_time_s is not None and scan.sensor_time_s <= self._last_sensor_time_s:
+            return "timestamp did not advance"
+        if scan.valid_fraction < self._cfg.min_valid_fraction:
+            return f"only {100 * scan.valid_fraction:.0f} % of beams valid"
+        return ""
+
+    def _hold(self, reason: str) -> None:
+        self._healthy_run = 0
+        if self.health is Health.STARTING:
+            self.reason = reason
+            return
+        self.health = Health.HELD
+        self.reason = reason

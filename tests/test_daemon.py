@@ -1,0 +1,246 @@
+"""`racecar run` on the bench: the real daemon, a subprocess, drives emulated devices through
+real pseudo-terminals. Each test is a scenario, an action, and what the emulated VESC saw.
+
+Times are measured and printed (run with -s to see them) but only bounded generously: the
+functional limit is the configured stale time, and this machine is shared.
+"""
+
+from __future__ import annotations
+
+import ast
+import asyncio
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench import Bench, servo_to_steering, walls
+from drivers.vesc import SetCurrentBrake, SetServoPos
+
+REPO = Path(__file__).resolve().parent.parent
+STALE_S = 3 * 0.025  # the default stale-scan time on a UST-10LX (3 periods at 40 Hz)
+# Generous bound for "brakes within the stale time": stale time, a keep-alive tick, and a
+# scheduling allowance for a loaded 2-core machine.
+BRAKE_BOUND_S = STALE_S + 0.5
+
+
+class Switchable:
+    """A range source whose picture the test can change while the sensor streams."""
+
+    def __init__(self, source):  # type: ignore[no-untyped-def]
+        self.source = source
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.source(t)
+
+
+def run(coro):  # type: ignore[no-untyped-def]
+    return asyncio.run(asyncio.wait_for(coro, 30))
+
+
+def test_follows_the_wall_it_was_told_to(tmp_path: Path) -> None:
+    """Scenario: a 1.6 m corridor, walls 0.8 m to each side; desired 0.5 m. Following the
+    left wall steers left (toward it), following the right one steers right."""
+
+    async def steering_for(side: str, sub: Path) -> float:
+        sub.mkdir()
+        source = walls(left_m=0.8, right_m=0.8, ahead_m=8.0)
+        async with Bench(sub, source=source,
+                         config={"drive": {"side": side, "speed_mps": 1.0}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            await asyncio.sleep(0.3)
+            assert bench.driving(), bench.log()
+            assert bench.vesc.last_servo is not None
+            return servo_to_steering(bench.vesc.last_servo.value)
+
+    left = run(steering_for("left", tmp_path / "left"))
+    right = run(steering_for("right", tmp_path / "right"))
+    print(f"steering following left {left:+.3f} rad, right {right:+.3f} rad")
+    assert left > 0.05 and right < -0.05
+
+
+def test_brakes_when_an_obstacle_appears_ahead(tmp_path: Path) -> None:
+    """Scenario: driving straight at 1 m/s; a wall appears 0.3 m ahead of the lidar (0.09 m
+    ahead of the bumper, inside the stopping distance). Outcome: a brake that holds."""
+
+    async def scenario() -> float:
+        source = Switchable(walls(left_m=0.5, ahead_m=8.0))
+        async with Bench(tmp_path, source=source,
+                         config={"drive": {"mode": "straight", "speed_mps": 1.0}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            source.source = walls(left_m=0.5, ahead_m=0.3)
+            took = await bench.wait_for(bench.braking, 2, "brake for the obstacle")
+            await asyncio.sleep(0.3)
+            assert bench.braking(), "the stop must hold while the obstacle is there"
+            assert "gate stop" in bench.log()
+            return took
+
+    took = run(scenario())
+    print(f"obstacle ahead: first brake after {took * 1e3:.0f} ms")
+
+
+@pytest.mark.parametrize("fault", ["stall", "unplug", "garbage", "blinded", "frozen_clock"])
+def test_lidar_fault_brakes_then_recovers(tmp_path: Path, fault: str) -> None:
+    """Scenario: driving; then the lidar stalls, is unplugged, sends only corrupt frames, is
+    blinded (most points error codes) or repeats its timestamp. Outcome: a brake within the
+    stale time (bounded generously), the daemon keeps running, and it drives again only after
+    the fault ends and healthy scans return."""
+
+    async def scenario() -> tuple[float, float]:
+        async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}}) as bench:
+            hokuyo = bench.hokuyo
+            await bench.wait_for(bench.driving, 5, "driving")
+            start = {"stall": hokuyo.stall, "unplug": bench.lidar_port.unplug,
+                     "garbage": lambda: hokuyo.corrupt_frames(10_000),
+                     "blinded": lambda: hokuyo.drop_points(0.95),
+                     "frozen_clock": hokuyo.freeze_timestamp}[fault]
+            end = {"stall": hokuyo.resume, "unplug": bench.lidar_port.plug,
+                   "garbage": lambda: hokuyo.corrupt_frames(-hokuyo._corrupt_next),
+                   "blinded": lambda: hokuyo.drop_points(0.0),
+                   "frozen_clock": lambda: hokuyo.freeze_timestamp(False)}[fault]
+            start()
+            braked = await bench.wait_for(bench.braking, 2, f"brake after {fault}")
+            await asyncio.sleep(0.5)
+            assert bench.braking(), f"the car must stay braked while the fault lasts ({fault})"
+            assert bench.proc is not None and bench.proc.returncode is None
+            scans_before = hokuyo.counters.scans
+            end()
+            resumed = await bench.wait_for(bench.driving, 5, f"driving after {fault} ended")
+            # At least `healthy_scans_to_arm` (10) healthy scans came before driving again.
+            assert hokuyo.counters.scans - scans_before >= 10, bench.log()
+            return braked, resumed
+
+    braked, resumed = run(scenario())
+    print(f"{fault}: brake after {braked * 1e3:.0f} ms, driving again {resumed * 1e3:.0f} ms "
+          "after the fault ended")
+    assert braked < BRAKE_BOUND_S
+
+
+def test_vesc_lost_and_back(tmp_path: Path) -> None:
+    """Scenario: driving; the VESC's port closes, then comes back. Outcome: the daemon keeps
+    running, reopens the port, and drives again; it never wrote a malformed frame."""
+
+    async def scenario() -> None:
+        async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            bench.vesc_port.unplug()
+            await asyncio.sleep(0.5)
+            assert bench.proc is not None and bench.proc.returncode is None
+            bench.vesc.last_motor_command = None
+            bench.vesc_port.plug()
+            await bench.wait_for(bench.driving, 5, "driving after the VESC came back")
+            assert bench.vesc.malformed_frames == 0
+            assert "vesc" in bench.log().lower()
+
+    run(scenario())
+
+
+def test_startup_waits_for_healthy_scans(tmp_path: Path) -> None:
+    """Scenario: a fresh start. Outcome: no forward command before both devices answered and
+    `healthy_scans_to_arm` healthy scans arrived."""
+
+    async def scenario() -> None:
+        async with Bench(tmp_path, config={"daemon": {"healthy_scans_to_arm": 20}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            first_forward = next(t for t, c in bench.vesc.history
+                                 if not isinstance(c, (SetCurrentBrake, SetServoPos))
+                                 and getattr(c, "duty", 0) > 0)
+            assert bench.hokuyo.counters.scans >= 20
+            # Everything written before the first forward command was a brake.
+            before = [c for t, c in bench.motor_commands_since(0.0) if t < first_forward]
+            assert all(isinstance(c, SetCurrentBrake) for c in before)
+
+    run(scenario())
+
+
+def test_sighup_applies_a_valid_file_and_keeps_the_config_on_an_invalid_one(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            assert bench.vesc.last_duty is not None
+            slow_duty = bench.vesc.last_duty.value
+            bench.write_config({"drive": {"speed_mps": 2.0}, "daemon": {"stale_telemetry_speed_mps": 3.0}})
+            await bench.signal(signal.SIGHUP)
+            await bench.wait_for(lambda: "config reloaded" in bench.log(), 3, "reload")
+            await bench.wait_for(lambda: bench.vesc.last_duty is not None
+                                 and bench.vesc.last_duty.value > slow_duty, 3, "faster duty")
+            fast_duty = bench.vesc.last_duty.value
+            bench.config_path.write_text("[drive]\nspeed_mps = 'fast'\n")
+            await bench.signal(signal.SIGHUP)
+            await bench.wait_for(lambda: "reload rejected" in bench.log(), 3, "rejection")
+            assert "drive.speed_mps" in bench.log()
+            await asyncio.sleep(0.2)
+            assert bench.driving() and bench.vesc.last_duty.value == pytest.approx(fast_duty)
+
+    run(scenario())
+
+
+def test_sigterm_brakes_centres_and_exits_0(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        async with Bench(tmp_path, source=walls(left_m=0.9, ahead_m=8.0)) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            await bench.signal(signal.SIGTERM)
+            assert await bench.exit_code() == 0
+            assert bench.braking()
+            assert bench.vesc.last_servo is not None
+            assert servo_to_steering(bench.vesc.last_servo.value) == pytest.approx(0.0, abs=0.002)
+            assert bench.vesc.malformed_frames == 0
+
+    run(scenario())
+
+
+def test_sd_notify_ready_and_watchdog(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        async with Bench(tmp_path, notify=True) as bench:
+            await bench.wait_for(lambda: any("READY=1" in n for n in bench.notifications), 5, "READY=1")
+            await bench.wait_for(lambda: any("WATCHDOG=1" in n for n in bench.notifications), 2, "WATCHDOG=1")
+            await bench.signal(signal.SIGTERM)
+            assert await bench.exit_code() == 0
+            assert any("STOPPING=1" in n for n in bench.notifications)
+
+    run(scenario())
+
+
+def test_bad_config_exits_2_naming_the_key(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[safety]\nfront_cone_deg = -3\n")
+    result = subprocess.run([sys.executable, "-m", "racecar", "run", "--config", str(bad)],
+                            capture_output=True, text=True, timeout=30, cwd=REPO)
+    assert result.returncode == 2
+    assert "safety.front_cone_deg" in result.stderr
+
+
+def test_only_the_motor_module_writes_to_the_vesc() -> None:
+    """Structure: the VESC's command classes and its write method are reachable from one module
+    only, `racecar/motor.py`, whose only forward-motion write is the gate's output."""
+    writers = {"SetDuty", "SetRpm", "SetCurrent", "SetCurrentBrake", "SetServoPos", "Alive"}
+    offenders = []
+    for path in sorted((REPO / "racecar").rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        rel = path.relative_to(REPO).as_posix()
+        for node in ast.walk(tree):
+            names: set[str] = set()
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("drivers.vesc"):
+                names = {a.name for a in node.names} & (writers | {"VescLink", "VescSession"})
+            elif isinstance(node, ast.Attribute) and node.attr == "send":
+                names = {"send"}
+            if names and rel != "racecar/motor.py" and not (rel == "racecar/daemon.py" and names == {"VescLink"}) \
+                    and not (rel == "racecar/check.py" and names == {"VescSession"}):
+                offenders.append(f"{rel}:{node.lineno} {sorted(names)}")
+    assert offenders == []
+    motor = (REPO / "racecar" / "motor.py").read_text()
+    # The one forward write is the pipeline's (gated) step, inside MotorOutput.drive.
+    assert motor.count("pipeline.step(") == 1
+
+
+def test_loop_timing_uses_the_monotonic_clock() -> None:
+    """No interval in the daemon's path is measured on the wall clock."""
+    for rel in ("racecar/daemon.py", "racecar/motor.py", "racecar/supervisor.py",
+                "drivers/hokuyo.py", "drivers/vesc_link.py"):
+        text = (REPO / rel).read_text()
+        assert "time.time(" not in text and "datetime.now" not in text, rel
+    assert time.get_clock_info("monotonic").monotonic
