@@ -1,0 +1,109 @@
+"""The simulated Hokuyo: ray casting against the world, with the sensor's noise and dropouts.
+
+This module owns turning a pose and a `World` into a `Scan` exactly as the driver delivers one:
+float32 ranges, float64 angles from the model's `PP` values (`drivers.hokuyo_models.MODELS`), a
+validity mask, the sensor's timestamp. All beams are cast at once, with no loop over beams or
+segments: against every obstacle, and against each wall segment for the beams inside the angle
+it subtends (the beam-segment pairs enumerated with numpy). It does not decide when scans
+happen (the runner does) and does not model the sweep's motion blur: each scan is a snapshot
+at its timestamp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.types import LidarParams, Scan
+from racecar.sim.world import World, in_car_frames
+
+# What an invalid beam carries in `ranges_m`: the driver's value for an error code is not a
+# distance either, and consumers must look at `valid` first.
+INVALID_RANGE_M = 0.0
+
+
+class SimLidar:
+    """One lidar model with its noise; `scan(pose, world, time_s)` gives the next `Scan`."""
+
+    def __init__(self, params: LidarParams, range_noise_m: float, dropout_fraction: float,
+                 rng: np.random.Generator) -> None:
+        self.params = params
+        self.range_noise_m = range_noise_m
+        self.dropout_fraction = dropout_fraction
+        self._rng = rng
+        steps = np.arange(params.first_step, params.last_step + 1)
+        self.angles_rad = np.asarray(params.step_angle_rad(steps), dtype=np.float64)
+        self._dirs = np.stack([np.cos(self.angles_rad), np.sin(self.angles_rad)], axis=1)
+        self._angle0 = float(self.angles_rad[0])
+        self._step = 2.0 * np.pi / params.steps_per_rev
+        self._seq = 0
+
+    def true_ranges(self, pose: tuple[float, float, float], world: World) -> np.ndarray:
+        """Noise-free range of every beam to the nearest surface (infinity for no hit)."""
+        poses = np.array([pose])
+        if len(world.segments):
+            segs = in_car_frames(poses, world.segments.reshape(-1, 2))[0].reshape(-1, 4)
+            best = self._nearest_segment_hits(segs)
+        else:
+            best = np.full(self.angles_rad.shape, np.inf)
+        centres, radii = world.circles
+        if len(centres):
+            hits = self._hit_circles(in_car_frames(poses, centres)[0], radii)
+            best = np.minimum(best, hits.min(axis=1))
+        return best
+
+    def _nearest_segment_hits(self, segs: np.ndarray) -> np.ndarray:
+        """Range (B,) of each beam to the nearest segment (S, 4) in the car frame.
+
+        A segment can only be hit by the beams inside the angle it subtends at the sensor, and
+        most beams see only one or two segments, so the beam-segment pairs are enumerated from
+        those angular intervals (all at once, with `np.repeat`) instead of testing all B x S.
+        """
+        a = segs[:, :2]
+        e = segs[:, 2:] - a
+        th_a = np.arctan2(a[:, 1], a[:, 0])
+        span = np.remainder(np.arctan2(segs[:, 3], segs[:, 2]) - th_a + np.pi, 2 * np.pi) - np.pi
+        lo = np.remainder(np.where(span >= 0.0, th_a, th_a + span) + np.pi, 2 * np.pi) - np.pi
+        # An interval starting below +pi may run past it; its part beyond pi is the same beams
+        # as the interval shifted by -2 pi (a field of view is always under 360 degrees).
+        lo = np.concatenate([lo, lo - 2.0 * np.pi])
+        hi = lo + np.tile(np.abs(span), 2)
+        # Beam indices inside [lo, hi]; the 1e-9 keeps a beam that passes exactly through an
+        # end point (the brute-force cast counts it, u = 0 or 1).
+        k0 = np.maximum(np.ceil((lo - self._angle0) / self._step - 1e-9), 0).astype(np.int64)
+        k1 = np.minimum(np.floor((hi - self._angle0) / self._step + 1e-9),
+                        len(self.angles_rad) - 1).astype(np.int64)
+        counts = np.maximum(k1 - k0 + 1, 0)
+        seg = np.repeat(np.tile(np.arange(len(segs)), 2), counts)
+        beam = np.arange(counts.sum()) + np.repeat(k0 - (np.cumsum(counts) - counts), counts)
+        d, aa, ee = self._dirs[beam], a[seg], e[seg]
+        den = d[:, 0] * ee[:, 1] - d[:, 1] * ee[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (aa[:, 0] * ee[:, 1] - aa[:, 1] * ee[:, 0]) / den
+        hit = t > 0.0  # ahead of the sensor; a beam parallel to a segment gives inf or nan
+        best = np.full(self.angles_rad.shape, np.inf)
+        np.minimum.at(best, beam[hit], t[hit])
+        return best
+
+    def _hit_circles(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Beam-circle ranges (B, C): the first root of |t d - c| = r along each unit beam."""
+        b = self._dirs @ centres.T  # projection of each centre on each beam
+        disc = b * b - (np.einsum("ij,ij->i", centres, centres) - radii * radii)
+        root = np.sqrt(np.maximum(disc, 0.0))
+        near = b - root
+        # A sensor inside a circle sees its far side; the Hokuyo's minimum range hides that anyway.
+        t = np.where(near > 0.0, near, b + root)
+        return np.where((disc >= 0.0) & (t > 0.0), t, np.inf)
+
+    def scan(self, pose: tuple[float, float, float], world: World, time_s: float) -> Scan:
+        """A `Scan` of the world from `pose` at `time_s`, with range noise and dropouts."""
+        p = self.params
+        ranges = self.true_ranges(pose, world)
+        ranges = ranges + self._rng.normal(0.0, self.range_noise_m, ranges.shape)
+        valid = (ranges >= p.range_min_m) & (ranges <= p.range_max_m)
+        if self.dropout_fraction > 0.0:
+            valid &= self._rng.random(ranges.shape) >= self.dropout_fraction
+        out = np.where(valid, ranges, INVALID_RANGE_M).astype(np.float32)
+        scan = Scan(ranges_m=out, angles_rad=self.angles_rad, valid=valid,
+                    sensor_time_s=time_s, host_time_s=time_s, seq=self._seq)
+        self._seq += 1
+        return scan

@@ -1,0 +1,247 @@
+"""The lock-step runner: world, vehicle, lidar and the daemon's own `Pipeline` in one loop.
+
+This module owns simulated time and the order of events in it. Scans are snapshots taken every
+scan period (the scan the driver would deliver at that instant); the pipeline's command is issued
+`[sim] processing_delay_s` later and reaches the wheels `[vehicle] actuation_delay_s` after that.
+Telemetry is polled at the config's `vesc.telemetry_rate_hz` from the true speed; only the
+latest poll before a scan is synthesised, since the pipeline sees no other. Between scans the
+car moves in integration steps of at most `[sim] physics_step_s`, a step ending exactly where a
+command takes effect, and every step's footprint is measured against the world (in one
+vectorised call per scan interval), so a collision is found to within a step. Nothing here
+sleeps: the loop runs as fast as the machine allows, and a run is a pure function of the
+scenario and the config table (the noise comes from a generator seeded by the scenario).
+
+It also keeps the truth (distance to the followed wall, footprint clearance, collisions, stop
+events) and reduces a run to the result keys of the simulator's issue. It does not parse files
+(`racecar.sim.scenario`) and draws nothing (`racecar.sim.plots`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from drivers.hokuyo_models import MODELS
+from drivers.types import Telemetry
+from racecar.command import DriveCommand
+from racecar.config import Config, DriveMode, FollowSide
+from racecar.pipeline import Pipeline
+from racecar.sim.lidar import SimLidar
+from racecar.sim.scenario import Scenario
+from racecar.sim.vehicle import Motion, Vehicle, VehicleState
+from racecar.sim.world import World, footprint_clearance
+
+# The car is at rest below this speed.
+AT_REST_MPS = 0.01
+# Telemetry that the simulator does not model (it has no motor or battery model): a 3S LiPo's
+# nominal voltage, zero currents, room temperature.
+NOMINAL_VOLTAGE_V = 11.1
+ROOM_TEMP_C = 25.0
+
+
+@dataclass(frozen=True, slots=True)
+class Trace:
+    """One sample per scan: true state, truth measurements and the command the pipeline gave."""
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    speed_mps: np.ndarray
+    wall_distance_m: np.ndarray  # lidar to the followed wall; inf when none on that side
+    clearance_m: np.ndarray  # footprint to anything, as last measured
+    command_speed_mps: np.ndarray
+    command_steering_rad: np.ndarray
+    stop: np.ndarray  # bool: the gate's command was a stop
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """A finished run: the result keys, the trace, and what a plot needs to draw the world."""
+
+    name: str
+    collided: bool
+    impact_speed_mps: float
+    min_clearance_m: float
+    end_distance_m: float
+    stopped: bool
+    score: float | None
+    mean_abs_error_m: float | None
+    safety_stops: int
+    sim_time_s: float
+    wall_time_s: float
+    travel_m: float  # the lidar's path length: a car held by the gate scores well but goes nowhere
+    desired_distance_m: float | None  # None in straight mode
+    scenario: Scenario
+    trace: Trace
+    end_pose: tuple[float, float, float]  # the lidar's pose at the end (at impact if collided)
+    obstacle_centers: np.ndarray  # (N, 2) where the obstacles were at the end
+    obstacles_present: np.ndarray  # (N,) bool
+
+    def as_dict(self) -> dict[str, Any]:
+        """The result as JSON-ready values, in the issue's key order."""
+        return {
+            "name": self.name,
+            "collided": self.collided,
+            "impact_speed_mps": round(self.impact_speed_mps, 4),
+            "min_clearance_m": _rounded(self.min_clearance_m),
+            "end_distance_m": _rounded(self.end_distance_m),
+            "stopped": self.stopped,
+            "score": None if self.score is None else round(self.score, 4),
+            "mean_abs_error_m": _rounded(self.mean_abs_error_m),
+            "safety_stops": self.safety_stops,
+            "sim_time_s": round(self.sim_time_s, 3),
+            "wall_time_s": round(self.wall_time_s, 3),
+            "travel_m": round(self.travel_m, 3),
+        }
+
+
+def _rounded(value: float | None) -> float | None:
+    """4 decimals; None for no value and for infinity (nothing in sight), which JSON lacks."""
+    return None if value is None or not math.isfinite(value) else round(value, 4)
+
+
+def is_stop(cmd: DriveCommand) -> bool:
+    """A command that holds the car: a brake, or zero speed with a reason from the gate."""
+    return cmd.brake or (cmd.speed_mps == 0.0 and bool(cmd.reason))
+
+
+def seed_score(errors_m: np.ndarray) -> float:
+    """The seed's metric (report §3.1): 1 / (1 + 0.5 * mean |distance - desired|)."""
+    return 1.0 / (1.0 + 0.5 * float(np.mean(errors_m)))
+
+
+class LockStep:
+    """One scenario's simulation; `run()` carries it out once and returns the `RunResult`."""
+
+    def __init__(self, scenario: Scenario, config: Config) -> None:
+        self.scenario = scenario
+        self.config = config
+        self.pipeline = Pipeline(config)
+        self.lidar = SimLidar(MODELS[scenario.lidar], scenario.sim.range_noise_m,
+                              scenario.sim.dropout_fraction, np.random.default_rng(scenario.seed))
+        x, y, heading = scenario.pose
+        self.vehicle = Vehicle(scenario.vehicle, VehicleState(x, y, heading))
+        self.world = World(scenario.walls, scenario.obstacles)
+        self.collided = False
+        self.impact_speed_mps = 0.0
+        self.clearance_m = math.inf
+        self.min_clearance_m = math.inf
+        self.end_time_s = 0.0
+        self.end_pose = scenario.pose
+        self.travel_m = 0.0
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        s = self.vehicle.state
+        return (s.x_m, s.y_m, s.heading_rad)
+
+    def _advance(self, t_end: float) -> Motion:
+        """Move car and world to `t_end`, measuring the clearance at every integration step.
+
+        The run is cut at the first step where the footprint touches anything: the state
+        reported is that step's (the vehicle's own state may have run on by one interval).
+        """
+        v, w = self.vehicle, self.world
+        motion = v.advance(t_end, self.scenario.sim.physics_step_s)
+        if not motion.time_s.size:
+            return motion
+        poses = motion.poses
+        centers, present = w.advance(motion.time_s, v.params.front_points(poses))
+        gaps = footprint_clearance(poses, v.params.footprint_x_m, v.params.half_width_m,
+                                   w.segments, centers, w.radii, present)
+        hit = np.flatnonzero(gaps <= 0.0)
+        last = int(hit[0]) if hit.size else len(gaps) - 1
+        steps = np.diff(poses[: last + 1, :2], axis=0, prepend=[self.end_pose[:2]])
+        self.travel_m += float(np.hypot(steps[:, 0], steps[:, 1]).sum())
+        self.min_clearance_m = min(self.min_clearance_m, float(gaps[: last + 1].min()))
+        self.clearance_m = float(gaps[last])
+        self.end_time_s = float(motion.time_s[last])
+        self.end_pose = (float(poses[last, 0]), float(poses[last, 1]), float(poses[last, 2]))
+        if hit.size:
+            self.collided = True
+            self.impact_speed_mps = abs(float(motion.speed_mps[last]))
+        return motion
+
+    def _telemetry(self, v: float, time_s: float) -> Telemetry:
+        """A GET_VALUES reply for true speed `v` (m/s), received at `time_s`."""
+        act = self.config.actuation
+        return Telemetry(
+            erpm=v * act.speed_to_erpm_gain + act.speed_to_erpm_offset,
+            duty=max(-act.max_duty, min(act.max_duty, v * act.duty_per_mps)),
+            input_voltage_v=NOMINAL_VOLTAGE_V, motor_current_a=0.0, input_current_a=0.0,
+            fet_temp_c=ROOM_TEMP_C, motor_temp_c=ROOM_TEMP_C, fault_code=0, tachometer=0,
+            tachometer_abs=0, host_time_s=time_s)
+
+    def run(self) -> RunResult:
+        started = time.perf_counter()
+        sc, drive = self.scenario, self.config.drive
+        following = drive.mode is DriveMode.WALL_FOLLOW
+        side = 1.0 if drive.side is FollowSide.LEFT else -1.0
+        scan_period = self.lidar.params.scan_period_s
+        telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
+        rows: list[tuple[float, ...]] = []
+        telemetry: Telemetry | None = None
+        polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
+        start = np.array([self.pose])
+        self.world.advance(np.zeros(1), self.vehicle.params.front_points(start))
+        self.clearance_m = self.min_clearance_m = self.world.clearance_m(
+            self.pose, self.vehicle.params.footprint_x_m, self.vehicle.params.half_width_m)
+        self.collided = self.clearance_m <= 0.0  # placed inside something: nothing to run
+        for n_scan in range(math.floor(sc.duration_s / scan_period + 1e-9) + 1):
+            now = n_scan * scan_period
+            before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
+            motion = self._advance(now)
+            if self.collided:
+                break
+            # The pipeline only sees the latest poll, so only that one is synthesised: the true
+            # speed at its instant, read off this interval's samples.
+            last_poll = math.floor(now / telemetry_period + 1e-9)
+            if last_poll >= polls:
+                t_poll = last_poll * telemetry_period
+                speed = float(np.interp(t_poll, np.concatenate(([before[0]], motion.time_s)),
+                                        np.concatenate(([before[1]], motion.speed_mps))))
+                telemetry = self._telemetry(speed, t_poll)
+                polls = last_poll + 1
+            scan = self.lidar.scan(self.pose, self.world, now)
+            cmd = self.pipeline.step(scan, telemetry, now)
+            self.vehicle.command(cmd, now + sc.sim.processing_delay_s)
+            wall = self.world.wall_distance_m(self.pose, side) if following else math.nan
+            s = self.vehicle.state
+            rows.append((now, s.x_m, s.y_m, s.heading_rad, s.speed_mps, wall,
+                         self.clearance_m, cmd.speed_mps, cmd.steering_rad, is_stop(cmd)))
+        if not self.collided:
+            self._advance(sc.duration_s)
+        return self._result(rows, following, time.perf_counter() - started)
+
+    def _result(self, rows: list[tuple[float, ...]], following: bool, wall_s: float) -> RunResult:
+        cols = np.array(rows, dtype=np.float64).reshape(-1, 10).T
+        trace = Trace(*cols[:9], stop=cols[9].astype(bool))
+        stops = trace.stop
+        rising = int(np.count_nonzero(stops[1:] & ~stops[:-1]) + (1 if stops[:1].any() else 0))
+        desired = self.config.drive.desired_distance_m if following else None
+        score = error = None
+        seen = np.isfinite(trace.wall_distance_m)
+        if desired is not None and seen.any():
+            errors = np.abs(trace.wall_distance_m[seen] - desired)
+            error, score = float(errors.mean()), seed_score(errors)
+        at_rest = abs(self.vehicle.state.speed_mps) < AT_REST_MPS
+        return RunResult(
+            name=self.scenario.name, collided=self.collided,
+            impact_speed_mps=self.impact_speed_mps, min_clearance_m=self.min_clearance_m,
+            end_distance_m=0.0 if self.collided else self.clearance_m,
+            stopped=not self.collided and at_rest, score=score, mean_abs_error_m=error,
+            safety_stops=rising, sim_time_s=self.end_time_s, wall_time_s=wall_s,
+            travel_m=self.travel_m, desired_distance_m=desired, scenario=self.scenario,
+            trace=trace, end_pose=self.end_pose, obstacle_centers=self.world.centers.copy(),
+            obstacles_present=self.world.present.copy())
+
+
+def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = None) -> RunResult:
+    """Run `scenario` with its sections merged over `base_config` (config.toml's table)."""
+    return LockStep(scenario, scenario.config(base_config)).run()

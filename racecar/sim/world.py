@@ -1,0 +1,228 @@
+"""The world the simulated car drives in, and the exact geometry the simulator's truth comes from.
+
+This module owns the walls (polylines, flattened into one array of segments), the obstacles
+(circles that stand, walk along a path, or appear when the car's front comes near) and the
+distances between them and the car: the footprint's clearance to everything (segment–rectangle
+and circle–rectangle distance, exact) and the lidar's distance to the followed wall. It knows
+nothing about the vehicle's dynamics, the lidar's beams or the control pipeline.
+
+All arrays are float64 in metres; the footprint is an axis-aligned rectangle in the car frame
+(origin at the lidar, +x forward, +y left), so the footprint measurements first move the world
+into that frame, for many poses at once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleSpec:
+    """A circular obstacle as a scenario describes it.
+
+    It is absent until the middle of the car's front bumper comes within `appear_within_m` of
+    its edge at `center` (infinity: present from the start). With a `path`, it walks from the
+    path's first point to its last at `speed_mps` from the moment it is present, then stands.
+    """
+
+    center: tuple[float, float]
+    radius_m: float
+    appear_within_m: float = math.inf
+    path: tuple[tuple[float, float], ...] = ()
+    speed_mps: float = 0.0
+
+
+class World:
+    """Walls and obstacles, the obstacles moved through time by `advance`."""
+
+    def __init__(self, walls: Sequence[Sequence[tuple[float, float]]],
+                 obstacles: Sequence[ObstacleSpec]) -> None:
+        segs = [(*a, *b) for line in walls for a, b in zip(line[:-1], line[1:])]
+        self.segments = np.array(segs, dtype=np.float64).reshape(-1, 4)
+        self._edges = self.segments[:, 2:] - self.segments[:, :2]
+        self._length2 = np.maximum(np.einsum("ij,ij->i", self._edges, self._edges), 1e-300)
+        self.obstacles = tuple(obstacles)
+        self.radii = np.array([o.radius_m for o in obstacles], dtype=np.float64)
+        self.centers = np.array([o.path[0] if o.path else o.center for o in obstacles],
+                                dtype=np.float64).reshape(-1, 2)
+        # Presence is decided by the first `advance`, which the runner calls at time 0.
+        self.present = np.zeros(len(obstacles), dtype=bool)
+        self._walk_start_s = [0.0] * len(obstacles)
+        self._paths = [_PathWalker(o.path) if o.path else None for o in obstacles]
+
+    @property
+    def circles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N, 2) and radii (N,) of the obstacles present now."""
+        return self.centers[self.present], self.radii[self.present]
+
+    def advance(self, times_s: np.ndarray, fronts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Move the obstacles through the samples `times_s`, the car's front bumper at `fronts`.
+
+        An obstacle appears at the first sample where the front is within its distance; a
+        walking one is then placed along its path. Returns the centres (n, C, 2) and presence
+        (n, C) at each sample; the world keeps the last.
+        """
+        n = len(times_s)
+        if not self.obstacles:
+            return np.empty((n, 0, 2)), np.empty((n, 0), dtype=bool)
+        centers = np.repeat(self.centers[None], n, axis=0)
+        present = np.repeat(self.present[None], n, axis=0)
+        for i, ob in enumerate(self.obstacles):
+            if not self.present[i]:
+                gaps = np.hypot(*(fronts - ob.center).T) - ob.radius_m
+                within = np.flatnonzero(gaps <= ob.appear_within_m)
+                if within.size:
+                    present[within[0]:, i] = self.present[i] = True
+                    self._walk_start_s[i] = float(times_s[within[0]])
+            walker = self._paths[i]
+            if walker is not None:
+                walked = walker.at(ob.speed_mps * (times_s - self._walk_start_s[i]))
+                centers[:, i] = np.where(present[:, i, None], walked, centers[:, i])
+        if n:
+            self.centers = centers[-1].copy()
+        return centers, present
+
+    def clearance_m(self, pose: tuple[float, float, float],
+                    x_span: tuple[float, float], half_width: float) -> float:
+        """Shortest distance from the footprint at `pose` to any wall or present obstacle now."""
+        return float(footprint_clearance(np.array([pose]), x_span, half_width, self.segments,
+                                         self.centers[None], self.radii, self.present[None])[0])
+
+    def wall_distance_m(self, pose: tuple[float, float, float], side: float) -> float:
+        """True distance from the lidar to the nearest wall point on one side of the car.
+
+        `side` is +1 for the left and -1 for the right: only the part of each wall in that
+        half-plane of the car frame counts, so a wall turning ahead of the car (a corner) enters
+        the measurement as it comes alongside. Infinity when no wall is on that side.
+        """
+        if not len(self.segments):
+            return math.inf
+        x, y, heading = pose
+        normal = side * np.array([-math.sin(heading), math.cos(heading)])  # toward that side
+        a = self.segments[:, :2] - (x, y)
+        # Height of each segment's points above the car's centre line: a.n + t e.n for t in
+        # [0, 1]. The part on the followed side is an interval of t; the nearest point of that
+        # part is the unconstrained nearest point's t, clipped into the interval (the distance
+        # along a line is convex in t).
+        height, rate = a @ normal, self._edges @ normal
+        with np.errstate(divide="ignore", invalid="ignore"):
+            crossing = -height / rate
+        lo = np.where(rate > 0.0, np.maximum(crossing, 0.0), 0.0)
+        hi = np.where(rate < 0.0, np.minimum(crossing, 1.0), 1.0)
+        seen = (lo <= hi) & ((rate != 0.0) | (height >= 0.0))
+        if not seen.any():
+            return math.inf
+        t = np.clip(-np.einsum("ij,ij->i", a, self._edges) / self._length2, lo, hi)
+        nearest = a + t[:, None] * self._edges
+        return float(np.hypot(nearest[seen, 0], nearest[seen, 1]).min())
+
+
+class _PathWalker:
+    """Position at an arc length along a polyline, clamped to its end."""
+
+    def __init__(self, path: Sequence[tuple[float, float]]) -> None:
+        self._pts = np.array(path, dtype=np.float64)
+        self._cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self._pts, axis=0).T))])
+
+    def at(self, s_m: np.ndarray) -> np.ndarray:
+        """(n, 2) positions at arc lengths `s_m` (n,); np.interp clamps to the ends."""
+        return np.column_stack([np.interp(s_m, self._cum, self._pts[:, 0]),
+                                np.interp(s_m, self._cum, self._pts[:, 1])])
+
+
+def in_car_frames(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points moved into the car frame of each pose.
+
+    `poses` is (K, 3): x, y, heading. `points` is (M, 2), the same for every pose, or
+    (K, M, 2), one set per pose. Returns (K, M, 2).
+    """
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    # Row vectors times [[c, -s], [s, c]]: x' = x c + y s, y' = y c - x s, for each pose.
+    rotation = np.stack([c, -s, s, c], axis=-1).reshape(-1, 2, 2)
+    return (points - poses[:, None, :2]) @ rotation
+
+
+def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_width: float,
+                        segments: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                        present: np.ndarray) -> np.ndarray:
+    """Clearance (K,) of the footprint at each of K poses to the walls and present circles.
+
+    `segments` (S, 4) are fixed; `centers` (K, C, 2) and `present` (K, C) give the obstacles at
+    each pose's time. 0 means touching or overlapping; infinity, nothing in the world.
+    """
+    best = np.full(len(poses), np.inf)
+    if len(segments):
+        # Broad phase: every footprint lies within `reach` of the poses' mean position, so a
+        # segment farther than the nearest one's distance plus twice that can be nearest to no
+        # footprint; only the rest are measured exactly, pose by pose.
+        centre = poses[:, :2].mean(axis=0)
+        reach = (np.hypot(*(poses[:, :2] - centre).T).max()
+                 + math.hypot(max(-x_span[0], x_span[1]), half_width))
+        far = point_segment_distance(centre, segments[:, :2], segments[:, 2:])
+        segments = segments[far <= far.min() + 2.0 * reach]
+        segs = in_car_frames(poses, segments.reshape(-1, 2)).reshape(len(poses), -1, 4)
+        best = segments_box_distance(segs, x_span, half_width).min(axis=1)
+    if radii.size:
+        gaps = points_box_distance(in_car_frames(poses, centers), x_span, half_width) - radii
+        gaps = np.where(present, np.maximum(gaps, 0.0), np.inf)
+        best = np.minimum(best, gaps.min(axis=1))
+    return best
+
+
+def points_box_distance(points: np.ndarray, x_span: tuple[float, float],
+                        half_width: float) -> np.ndarray:
+    """Distance from points (..., 2) to the box x in x_span, |y| <= half_width (0 inside)."""
+    dx = np.maximum(np.maximum(x_span[0] - points[..., 0], points[..., 0] - x_span[1]), 0.0)
+    dy = np.maximum(np.abs(points[..., 1]) - half_width, 0.0)
+    return np.hypot(dx, dy)
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p to segments a-b, all (..., 2) and broadcast together."""
+    ab, ap = b - a, p - a
+    length2 = np.maximum((ab * ab).sum(axis=-1), 1e-300)
+    t = np.clip((ap * ab).sum(axis=-1) / length2, 0.0, 1.0)
+    off = ap - t[..., None] * ab
+    return np.hypot(off[..., 0], off[..., 1])
+
+
+def segments_box_distance(segments: np.ndarray, x_span: tuple[float, float],
+                          half_width: float) -> np.ndarray:
+    """Exact distance from each segment (..., 4) to the box (0 where they touch or cross).
+
+    Two disjoint convex shapes are closest at a vertex of one of them, so the distance is the
+    least of: the segment's end points to the box, and the box's corners to the segment. A
+    segment can only enter the box if it passes within half the box's diagonal of a corner
+    (no point of the box is farther from all four), and only then is it clipped against the
+    box (Liang–Barsky) to find out.
+    """
+    x0, x1 = x_span
+    corners = np.array([[x0, -half_width], [x0, half_width], [x1, -half_width], [x1, half_width]])
+    a, b = segments[..., :2], segments[..., 2:]
+    corner_shape = (4,) + (1,) * (segments.ndim - 1) + (2,)
+    to_corners = point_segment_distance(corners.reshape(corner_shape), a, b).min(axis=0)
+    dist = np.minimum(to_corners, np.minimum(points_box_distance(a, x_span, half_width),
+                                             points_box_distance(b, x_span, half_width)))
+    if to_corners.min() > 0.5 * math.hypot(x1 - x0, 2.0 * half_width):
+        return dist
+    return np.where(_segments_cross_box(segments, x_span, half_width), 0.0, dist)
+
+
+def _segments_cross_box(segments: np.ndarray, x_span: tuple[float, float],
+                        half_width: float) -> np.ndarray:
+    """Liang–Barsky: does any part of each segment (..., 4) lie inside the box?"""
+    px, py = segments[..., 0], segments[..., 1]
+    dx, dy = segments[..., 2] - px, segments[..., 3] - py
+    # The four slabs as p * t <= q: left, right, bottom, top.
+    p = np.stack([-dx, dx, -dy, dy])
+    q = np.stack([px - x_span[0], x_span[1] - px, py + half_width, half_width - py])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = q / p
+    parallel_outside = ((p == 0.0) & (q < 0.0)).any(axis=0)
+    t_enter = np.max(np.where(p < 0.0, r, 0.0), axis=0)
+    t_leave = np.min(np.where(p > 0.0, r, 1.0), axis=0)
+    return ~parallel_outside & (t_enter <= t_leave)
