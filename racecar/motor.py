@@ -26,7 +26,7 @@ from drivers.errors import DeviceLostError
 from drivers.types import Scan, Telemetry
 from drivers.vesc import Command, SetCurrentBrake, SetDuty, SetRpm, SetServoPos
 from drivers.vesc_link import VescLink
-from racecar.actuation import Actuator, MotorMode, Setpoint, servo_position
+from racecar.actuation import Actuator, MotorMode, Setpoint
 from racecar.command import DriveCommand
 from racecar.config import ActuationConfig
 from racecar.pipeline import Pipeline
@@ -49,7 +49,6 @@ class MotorOutput:
     def __init__(self, link: VescLink, actuation: ActuationConfig, telemetry_timeout_s: float,
                  *, fresh_for_s: float) -> None:
         self._link = link
-        self._actuation = actuation
         self._actuator = Actuator(actuation, telemetry_timeout_s)
         self.fresh_for_s = fresh_for_s
         self.last: Written | None = None
@@ -112,5 +111,3 @@ def _messages(setpoint: Setpoint) -> tuple[Command, Command]:
         motor = SetDuty(setpoint.value)
     return motor, SetServoPos(setpoint.servo)
 
-
-__all__ = ["MotorOutput", "Written", "servo_position"]

@@ -244,3 +244,55 @@ def test_loop_timing_uses_the_monotonic_clock() -> None:
         text = (REPO / rel).read_text()
         assert "time.time(" not in text and "datetime.now" not in text, rel
     assert time.get_clock_info("monotonic").monotonic
+
+
+def test_stale_telemetry_caps_the_speed_until_it_returns(tmp_path: Path) -> None:
+    """Scenario: driving straight at 2 m/s; the VESC stops answering GET_VALUES. Outcome: the
+    commanded speed drops to the stale-telemetry cap (1 m/s) and comes back with telemetry."""
+    from drivers.emulated.vesc import Fault
+
+    async def scenario() -> tuple[float, float, float]:
+        config = {"drive": {"mode": "straight", "speed_mps": 2.0},
+                  "daemon": {"stale_telemetry_speed_mps": 1.0}}
+        async with Bench(tmp_path, source=walls(left_m=0.5, ahead_m=8.0), config=config) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            await asyncio.sleep(0.2)
+            assert bench.vesc.last_duty is not None
+            fresh = bench.vesc.last_duty.value
+            bench.vesc.inject(Fault.SILENT)
+            await bench.wait_for(lambda: bench.vesc.last_duty.value < 0.75 * fresh, 3, "capped duty")
+            await asyncio.sleep(0.2)
+            capped = bench.vesc.last_duty.value
+            assert bench.driving()
+            bench.vesc.clear_faults()
+            await bench.wait_for(lambda: bench.vesc.last_duty.value == pytest.approx(fresh), 3,
+                                 "full duty again")
+            return fresh, capped, bench.vesc.last_duty.value
+
+    fresh, capped, again = run(scenario())
+    print(f"duty with telemetry {fresh:.3f}, stale {capped:.3f}, back {again:.3f}")
+    assert capped == pytest.approx(fresh / 2.0, rel=0.05)  # duty is proportional to speed
+
+
+def test_sigkill_leaves_nothing_that_keeps_the_car_moving(tmp_path: Path) -> None:
+    """Scenario: driving; the daemon is killed with SIGKILL (no chance to brake). Outcome:
+    nothing is written after the kill, so the VESC's own timeout expires the last command."""
+    from drivers.emulated.vesc import MotorState
+
+    async def scenario() -> float:
+        async with Bench(tmp_path) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            bench.vesc.timeout_ms = 200  # as the README tells the user to set it in VESC Tool
+            await bench.signal(signal.SIGKILL)
+            await bench.exit_code()
+            killed = time.monotonic()
+            assert bench.vesc.motor_state() is MotorState.DRIVEN
+            await asyncio.sleep(0.35)
+            assert bench.vesc.motor_state() in (MotorState.TIMED_OUT_COAST,
+                                                MotorState.TIMED_OUT_BRAKE)
+            assert bench.vesc.last_timeout_reset_s is not None
+            return killed - bench.vesc.last_timeout_reset_s
+
+    since = run(scenario())
+    print(f"last command reached the VESC {since * 1e3:.1f} ms before the kill was seen")
+    assert since >= 0.0
