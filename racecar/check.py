@@ -14,7 +14,7 @@ import asyncio
 import contextlib
 import math
 import sys
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +80,17 @@ async def _devices(config: Config, emulated: bool, lidar_model: str) -> AsyncIte
         yield lidar.path, vesc.path
 
 
-async def _check_lidar(url: str, config: Config) -> None:
+@contextlib.contextmanager
+def _blamed_on(device: str, url: str) -> Iterator[None]:
+    """Turn a driver's error into the one-line reason that names the device."""
     try:
+        yield
+    except (DriverError, OSError) as err:
+        raise _DeviceFailed(f"{device} {url}: {err}") from err
+
+
+async def _check_lidar(url: str, config: Config) -> None:
+    with _blamed_on("lidar", url):
         async with await HokuyoSession.open(url, answer_timeout_s=config.lidar.answer_timeout_s,
                                             baudrate=config.lidar.baudrate) as lidar:
             scan = await lidar.next_scan()
@@ -90,20 +99,16 @@ async def _check_lidar(url: str, config: Config) -> None:
                 print(f"  {key:<5} {value}")
             print(f"  {_describe_params(lidar.params)}")
             print(f"  {_describe_scan(scan)}")
-    except (DriverError, OSError) as err:
-        raise _DeviceFailed(f"lidar {url}: {err}") from err
 
 
 async def _check_vesc(url: str, config: Config) -> None:
-    try:
+    with _blamed_on("vesc", url):
         async with await VescSession.open(url, answer_timeout_s=config.vesc.answer_timeout_s,
                                           baudrate=config.vesc.baudrate) as vesc:
             telemetry = await vesc.get_values()
             print(f"vesc {url}")
             print(f"  firmware {vesc.firmware}")
             print(f"  {_describe_telemetry(telemetry)}")
-    except (DriverError, OSError) as err:
-        raise _DeviceFailed(f"vesc {url}: {err}") from err
 
 
 def _describe_params(p: LidarParams) -> str:

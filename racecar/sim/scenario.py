@@ -36,14 +36,13 @@ from __future__ import annotations
 
 import enum
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from racecar.config import Config, param, parse_config, parse_section
+from racecar.config import Config, load_file, param, parse_config, parse_section
 from racecar.errors import ConfigError
 from racecar.sim.vehicle import VehicleParams
 from racecar.sim.world import ObstacleSpec
@@ -200,19 +199,7 @@ def parse_scenario(table: Mapping[str, Any]) -> Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every failure is a ConfigError naming the file and key."""
-    path = Path(path)
-    try:
-        table = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read: {err.strerror}") from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    try:
-        return parse_scenario(table)
-    except ConfigError as err:
-        raise ConfigError(f"{path}: {err}") from None
+    return load_file(path, parse_scenario)
 
 
 def builtin_scenario(name: str = DEMO) -> Scenario:
