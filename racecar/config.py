@@ -19,7 +19,7 @@ import enum
 import math
 import tomllib
 import typing
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -406,8 +406,11 @@ def parse_config(table: Mapping[str, Any]) -> Config:
     return config
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a config file. Every failure is a ConfigError naming the file or key."""
+def load_file(path: str | Path, parse: Callable[[Mapping[str, Any]], T]) -> T:
+    """Read a TOML file and validate it with `parse` (a config, a scenario).
+
+    Every failure is a ConfigError that names the file, and the key where there is one.
+    """
     path = Path(path)
     try:
         text = path.read_bytes()
@@ -420,6 +423,11 @@ def load_config(path: str | Path) -> Config:
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from None
     try:
-        return parse_config(table)
+        return parse(table)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a config file."""
+    return load_file(path, parse_config)
