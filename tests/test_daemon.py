@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import Bench, servo_to_steering, walls
+from bench import Bench, is_forward, servo_to_steering, walls
 from drivers.vesc import SetCurrentBrake, SetServoPos
 
 REPO = Path(__file__).resolve().parent.parent
@@ -296,3 +296,39 @@ def test_sigkill_leaves_nothing_that_keeps_the_car_moving(tmp_path: Path) -> Non
     since = run(scenario())
     print(f"last command reached the VESC {since * 1e3:.1f} ms before the kill was seen")
     assert since >= 0.0
+
+
+def test_an_unhandled_error_brakes_first_then_exits_1(tmp_path: Path) -> None:
+    """Scenario: the daemon (in-process here, so the test can plant the fault) is driving when
+    a callback in its event loop raises. Outcome: a brake is written, then run() returns 1,
+    which makes systemd restart the service."""
+    from drivers.emulated.hokuyo import EmulatedHokuyo
+    from drivers.emulated.ports import PtyPort
+    from drivers.emulated.vesc import EmulatedVesc
+    from racecar.config import parse_config
+    from racecar.daemon import Daemon
+
+    def boom() -> None:
+        raise RuntimeError("planted fault")
+
+    async def scenario() -> tuple[int, object, object]:
+        vesc = EmulatedVesc()
+        lidar_port = PtyPort(EmulatedHokuyo(source=walls(left_m=0.5, ahead_m=8.0)),
+                             link_dir=str(tmp_path), name="hokuyo")
+        vesc_port = PtyPort(vesc, link_dir=str(tmp_path), name="vesc")
+        async with lidar_port, vesc_port:
+            config = parse_config({"lidar": {"port": lidar_port.path},
+                                   "vesc": {"port": vesc_port.path}})
+            daemon = asyncio.get_running_loop().create_task(Daemon(config, None).run())
+            start = time.monotonic()
+            while not (vesc.last_motor_command and is_forward(vesc.last_motor_command[1])):
+                assert time.monotonic() - start < 5 and not daemon.done()
+                await asyncio.sleep(0.01)
+            asyncio.get_running_loop().call_soon(boom)
+            code = await asyncio.wait_for(daemon, 5)
+            assert vesc.last_motor_command is not None
+            return code, vesc.last_motor_command[1], vesc.last_servo
+
+    code, last, servo = run(scenario())
+    assert code == 1
+    assert isinstance(last, SetCurrentBrake)
