@@ -2,7 +2,7 @@
 
     racecar check [--config PATH | --emulated]   open both devices, print what they say, exit
     racecar run [--config PATH]                   drive the car (the systemd service runs this)
-    racecar sim [SCENARIO.toml | --suite seed]    run the simulator (lock-step)
+    racecar sim [SCENARIO.toml | --suite seed]    run the simulator (lock-step, or --hil)
 
 Exit codes: 0 success, 1 a device could not be reached or answered wrongly, 2 a bad config or
 bad arguments. Errors are one line on stderr that names the device or the key.

@@ -9,13 +9,15 @@ the value and what is allowed. Downstream code takes the dataclasses, never a di
 `schema()` lists every key with its type and bounds, so tests can generate a bad value for each
 key from the schema instead of hand-picking a few.
 
-This module only reads and checks; it knows nothing about devices or control.
+`to_toml` writes a table back as TOML, for the files the HIL simulator and the tests hand to
+the daemon. This module knows nothing about devices or control.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import json
 import math
 import tomllib
 import typing
@@ -431,3 +433,38 @@ def load_file(path: str | Path, parse: Callable[[Mapping[str, Any]], T]) -> T:
 def load_config(path: str | Path) -> Config:
     """Read and validate a config file."""
     return load_file(path, parse_config)
+
+
+def to_toml(table: Mapping[str, Any]) -> str:
+    """A config table (scalars, lists and nested tables) as TOML text."""
+    lines: list[str] = []
+    sections: list[str] = []
+
+    def write(t: Mapping[str, Any], prefix: str) -> None:
+        out = lines if not prefix else sections
+        for key, value in t.items():
+            if not isinstance(value, Mapping):
+                out.append(f"{key} = {_toml_value(value)}")
+        for key, value in t.items():
+            if isinstance(value, Mapping):
+                sections.append(f"\n[{prefix}{key}]")
+                write(value, f"{prefix}{key}.")
+
+    write(table, "")
+    return "\n".join(lines + sections) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a valid TOML basic string
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {value!r} as TOML")

@@ -9,7 +9,6 @@ from the emulated VESC's side. `walls()` makes range sources for the emulated li
 from __future__ import annotations
 
 import asyncio
-import json
 import os
 import signal
 import socket
@@ -26,6 +25,8 @@ from drivers.emulated.ports import PtyPort
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.hokuyo_models import MODELS
 from drivers.vesc import Command, SetCurrentBrake, SetDuty, SetRpm
+from racecar.config import to_toml
+from racecar.sim.scenario import merge_tables
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -46,30 +47,6 @@ def walls(model: str = "UST-10LX", *, left_m: float | None = None,
             if t is not None:
                 ranges = np.where(t > 0, np.minimum(ranges, t), ranges)
     return lambda _t: ranges
-
-
-def to_toml(table: Mapping[str, Any]) -> str:
-    """A config table as TOML (scalars and one level of sections, all this needs)."""
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        return repr(v)
-    top = [f"{k} = {value(v)}" for k, v in table.items() if not isinstance(v, Mapping)]
-    sections = [f"\n[{k}]\n" + "\n".join(f"{kk} = {value(vv)}" for kk, vv in v.items())
-                for k, v in table.items() if isinstance(v, Mapping)]
-    return "\n".join(top) + "\n" + "\n".join(sections) + "\n"
-
-
-def merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in base.items()}
-    for k, v in extra.items():
-        if isinstance(v, Mapping):
-            out.setdefault(k, {}).update(v)
-        else:
-            out[k] = v
-    return out
 
 
 def is_motor(command: Command) -> bool:
@@ -102,9 +79,9 @@ class Bench:
         self._reader: asyncio.Task[None] | None = None
 
     def write_config(self, extra: Mapping[str, Any] | None = None) -> None:
-        table = merge({"lidar": {"port": self.lidar_port.path, "reopen_backoff_max_s": 0.2},
-                       "vesc": {"port": self.vesc_port.path, "reopen_backoff_max_s": 0.2}},
-                      merge(self.extra_config, extra or {}))
+        ports = {"lidar": {"port": self.lidar_port.path, "reopen_backoff_max_s": 0.2},
+                 "vesc": {"port": self.vesc_port.path, "reopen_backoff_max_s": 0.2}}
+        table = merge_tables(ports, merge_tables(self.extra_config, extra or {}))
         self.config_path.write_text(to_toml(table))
 
     async def __aenter__(self) -> Bench:
@@ -193,4 +170,4 @@ def servo_to_steering(servo: float, gain: float = -1.2135, offset: float = 0.530
     return (servo - offset) / gain
 
 
-__all__ = ["Bench", "is_forward", "is_motor", "merge", "servo_to_steering", "to_toml", "walls"]
+__all__ = ["Bench", "is_forward", "is_motor", "servo_to_steering", "walls"]

@@ -1,7 +1,8 @@
-"""Run the simulator (lock-step): one scenario file, the built-in demo, or the seed's experiments.
+"""Run the simulator: one scenario file, the built-in demo, or the seed's experiments.
 
     racecar sim                      the built-in demo; prints its results, draws its plot
-    racecar sim SCENARIO.toml        one scenario
+    racecar sim SCENARIO.toml        one scenario, lock-step (as fast as the machine allows)
+    racecar sim --hil SCENARIO.toml  one scenario driven by the real daemon, in real time
     racecar sim --suite seed         the report's Tables I-III with the seed and best presets
     options: --json, --plot DIR, --config PATH, --preset NAME, --trials N, --workers N
 
@@ -9,12 +10,14 @@ The config is `--config PATH`, else the car's or the repository's config.toml, e
 built-in defaults; a scenario's sections are merged over it for that run.
 
 This module owns the command line only: arguments, which runs to make, printing and where
-figures go. The simulation is `racecar.sim.runner`, the experiments `racecar.sim.suite`.
+figures go. The simulation is `racecar.sim.runner` (lock-step) and `racecar.sim.hil` (the
+daemon in the loop), the experiments `racecar.sim.suite`.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import sys
 import tomllib
@@ -25,6 +28,7 @@ from racecar.config import load_config
 from racecar.errors import ConfigError
 
 EXIT_OK = 0
+EXIT_DAEMON = 1  # --hil: the daemon exited or never armed (as `racecar check`'s device error)
 EXIT_CONFIG = 2  # as `racecar check`: a bad config, scenario or argument
 DEFAULT_PLOT_DIR = Path("sim-out")
 
@@ -34,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a scenario file (default: the built-in demo)")
     parser.add_argument("--suite", choices=["seed"],
                         help="run a suite instead: 'seed' = the report's Tables I-III")
+    parser.add_argument("--hil", action="store_true",
+                        help="hardware in the loop: `racecar run` drives the simulated car "
+                             "through emulated devices on pseudo-terminals, in real time")
     parser.add_argument("--json", action="store_true", help="print results as JSON, not tables")
     parser.add_argument("--plot", type=Path, metavar="DIR",
                         help=f"write PNG figures to DIR (the demo writes to ./{DEFAULT_PLOT_DIR} "
@@ -65,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         if args.suite:
             if args.scenario is not None:
                 raise ConfigError("give a scenario file or --suite, not both")
+            if args.hil:
+                raise ConfigError("--hil runs one scenario, not a suite")
             if args.trials < 1 or args.workers < 1:
                 raise ConfigError("--trials and --workers must be at least 1")
             return _run_suite(args, base, source)
@@ -78,11 +87,19 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int:
     from racecar.sim import plots
+    from racecar.sim.hil import HilError, run_hil
     from racecar.sim.runner import run_scenario
     from racecar.sim.scenario import builtin_scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else builtin_scenario()
-    result = run_scenario(scenario, base)
+    if args.hil:
+        try:
+            result = asyncio.run(run_hil(scenario, base))
+        except HilError as err:
+            print(f"racecar sim --hil: {err}", file=sys.stderr)
+            return EXIT_DAEMON
+    else:
+        result = run_scenario(scenario, base)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
@@ -90,7 +107,9 @@ def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int
 
         values = result.as_dict()
         factor = result.sim_time_s / result.wall_time_s if result.wall_time_s > 0 else 0.0
-        print(f"{result.name}  (config: {source}; {factor:.0f}x real time)")
+        mode = ("hil: the daemon drove it in real time, after its start-up" if args.hil
+                else f"{factor:.0f}x real time")
+        print(f"{result.name}  (config: {source}; {mode})")
         print(format_table(["result", "value"],
                            [[k, "-" if v is None else str(v).lower()] for k, v in values.items()
                             if k != "name"]))

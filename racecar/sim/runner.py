@@ -1,6 +1,11 @@
 """The lock-step runner: world, vehicle, lidar and the daemon's own `Pipeline` in one loop.
 
-This module owns simulated time and the order of events in it. Scans are snapshots taken every
+`Simulation` is what both modes share: the world, the vehicle, the simulated lidar and the
+truth (clearance, collisions, the followed wall, one trace row per scan), reduced to the result
+keys. `LockStep` drives it in simulated time; `racecar.sim.hil` drives it on the wall clock
+with the real daemon in the loop.
+
+`LockStep` owns simulated time and the order of events in it. Scans are snapshots taken every
 scan period (the scan the driver would deliver at that instant); the pipeline's command is issued
 `[sim] processing_delay_s` later and reaches the wheels `[vehicle] actuation_delay_s` after that.
 Telemetry is polled at the config's `vesc.telemetry_rate_hz` from the true speed; only the
@@ -11,9 +16,10 @@ vectorised call per scan interval), so a collision is found to within a step. No
 sleeps: the loop runs as fast as the machine allows, and a run is a pure function of the
 scenario and the config table (the noise comes from a generator seeded by the scenario).
 
-It also keeps the truth (distance to the followed wall, footprint clearance, collisions, stop
-events) and reduces a run to the result keys of the simulator's issue. It does not parse files
-(`racecar.sim.scenario`) and draws nothing (`racecar.sim.plots`).
+The truth (distance to the followed wall, footprint clearance, collisions, stop events) and the
+result keys of the simulator's issue are `Simulation`'s. This module does not parse files
+(`racecar.sim.scenario`), starts no process (`racecar.sim.hil`) and draws nothing
+(`racecar.sim.plots`).
 """
 
 from __future__ import annotations
@@ -116,18 +122,23 @@ def seed_score(errors_m: np.ndarray) -> float:
     return 1.0 / (1.0 + 0.5 * float(np.mean(errors_m)))
 
 
-class LockStep:
-    """One scenario's simulation; `run()` carries it out once and returns the `RunResult`."""
+class Simulation:
+    """One scenario's world, vehicle, lidar and truth; a mode decides when scans and commands
+    happen (`LockStep` below, `racecar.sim.hil.Hil`) and calls, in time order: `start()` once
+    at time 0, `advance(t)` to move everything on, `record(t, cmd)` once per scan, and
+    `result(wall_s)` at the end."""
 
     def __init__(self, scenario: Scenario, config: Config) -> None:
         self.scenario = scenario
         self.config = config
-        self.pipeline = Pipeline(config)
         self.lidar = SimLidar(MODELS[scenario.lidar], scenario.sim.range_noise_m,
                               scenario.sim.dropout_fraction, np.random.default_rng(scenario.seed))
         x, y, heading = scenario.pose
         self.vehicle = Vehicle(scenario.vehicle, VehicleState(x, y, heading))
         self.world = World(scenario.walls, scenario.obstacles)
+        self.following = config.drive.mode is DriveMode.WALL_FOLLOW
+        self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
+        self._rows: list[tuple[float, ...]] = []
         self.collided = False
         self.impact_speed_mps = 0.0
         self.clearance_m = math.inf
@@ -141,7 +152,15 @@ class LockStep:
         s = self.vehicle.state
         return (s.x_m, s.y_m, s.heading_rad)
 
-    def _advance(self, t_end: float) -> Motion:
+    def start(self) -> None:
+        """Place the obstacles and measure the clearance at time 0."""
+        start = np.array([self.pose])
+        self.world.advance(np.zeros(1), self.vehicle.params.front_points(start))
+        self.clearance_m = self.min_clearance_m = self.world.clearance_m(
+            self.pose, self.vehicle.params.footprint_x_m, self.vehicle.params.half_width_m)
+        self.collided = self.clearance_m <= 0.0  # placed inside something: nothing to run
+
+    def advance(self, t_end: float) -> Motion:
         """Move car and world to `t_end`, measuring the clearance at every integration step.
 
         The run is cut at the first step where the footprint touches anything: the state
@@ -168,7 +187,7 @@ class LockStep:
             self.impact_speed_mps = abs(float(motion.speed_mps[last]))
         return motion
 
-    def _telemetry(self, v: float, time_s: float) -> Telemetry:
+    def telemetry(self, v: float, time_s: float) -> Telemetry:
         """A GET_VALUES reply for true speed `v` (m/s), received at `time_s`."""
         act = self.config.actuation
         return Telemetry(
@@ -178,53 +197,20 @@ class LockStep:
             fet_temp_c=ROOM_TEMP_C, motor_temp_c=ROOM_TEMP_C, fault_code=0, tachometer=0,
             tachometer_abs=0, host_time_s=time_s)
 
-    def run(self) -> RunResult:
-        started = time.perf_counter()
-        sc, drive = self.scenario, self.config.drive
-        following = drive.mode is DriveMode.WALL_FOLLOW
-        side = 1.0 if drive.side is FollowSide.LEFT else -1.0
-        scan_period = self.lidar.params.scan_period_s
-        telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
-        rows: list[tuple[float, ...]] = []
-        telemetry: Telemetry | None = None
-        polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
-        start = np.array([self.pose])
-        self.world.advance(np.zeros(1), self.vehicle.params.front_points(start))
-        self.clearance_m = self.min_clearance_m = self.world.clearance_m(
-            self.pose, self.vehicle.params.footprint_x_m, self.vehicle.params.half_width_m)
-        self.collided = self.clearance_m <= 0.0  # placed inside something: nothing to run
-        for n_scan in range(math.floor(sc.duration_s / scan_period + 1e-9) + 1):
-            now = n_scan * scan_period
-            before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
-            motion = self._advance(now)
-            if self.collided:
-                break
-            # The pipeline only sees the latest poll, so only that one is synthesised: the true
-            # speed at its instant, read off this interval's samples.
-            last_poll = math.floor(now / telemetry_period + 1e-9)
-            if last_poll >= polls:
-                t_poll = last_poll * telemetry_period
-                speed = float(np.interp(t_poll, np.concatenate(([before[0]], motion.time_s)),
-                                        np.concatenate(([before[1]], motion.speed_mps))))
-                telemetry = self._telemetry(speed, t_poll)
-                polls = last_poll + 1
-            scan = self.lidar.scan(self.pose, self.world, now)
-            cmd = self.pipeline.step(scan, telemetry, now)
-            self.vehicle.command(cmd, now + sc.sim.processing_delay_s)
-            wall = self.world.wall_distance_m(self.pose, side) if following else math.nan
-            s = self.vehicle.state
-            rows.append((now, s.x_m, s.y_m, s.heading_rad, s.speed_mps, wall,
-                         self.clearance_m, cmd.speed_mps, cmd.steering_rad, is_stop(cmd)))
-        if not self.collided:
-            self._advance(sc.duration_s)
-        return self._result(rows, following, time.perf_counter() - started)
+    def record(self, now: float, cmd: DriveCommand) -> None:
+        """The trace row of the scan at `now`: the true state now and the command `cmd`."""
+        wall = self.world.wall_distance_m(self.pose, self._side) if self.following else math.nan
+        s = self.vehicle.state
+        self._rows.append((now, s.x_m, s.y_m, s.heading_rad, s.speed_mps, wall,
+                           self.clearance_m, cmd.speed_mps, cmd.steering_rad, is_stop(cmd)))
 
-    def _result(self, rows: list[tuple[float, ...]], following: bool, wall_s: float) -> RunResult:
-        cols = np.array(rows, dtype=np.float64).reshape(-1, 10).T
+    def result(self, wall_s: float) -> RunResult:
+        """The run reduced to the result keys, `wall_s` the wall-clock seconds it took."""
+        cols = np.array(self._rows, dtype=np.float64).reshape(-1, 10).T
         trace = Trace(*cols[:9], stop=cols[9].astype(bool))
         stops = trace.stop
         rising = int(np.count_nonzero(stops[1:] & ~stops[:-1]) + (1 if stops[:1].any() else 0))
-        desired = self.config.drive.desired_distance_m if following else None
+        desired = self.config.drive.desired_distance_m if self.following else None
         score = error = None
         seen = np.isfinite(trace.wall_distance_m)
         if desired is not None and seen.any():
@@ -240,6 +226,45 @@ class LockStep:
             travel_m=self.travel_m, desired_distance_m=desired, scenario=self.scenario,
             trace=trace, end_pose=self.end_pose, obstacle_centers=self.world.centers.copy(),
             obstacles_present=self.world.present.copy())
+
+
+class LockStep(Simulation):
+    """One scenario's simulation in simulated time; `run()` carries it out once."""
+
+    def __init__(self, scenario: Scenario, config: Config) -> None:
+        super().__init__(scenario, config)
+        self.pipeline = Pipeline(config)
+
+    def run(self) -> RunResult:
+        started = time.perf_counter()
+        sc = self.scenario
+        scan_period = self.lidar.params.scan_period_s
+        telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
+        telemetry: Telemetry | None = None
+        polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
+        self.start()
+        for n_scan in range(math.floor(sc.duration_s / scan_period + 1e-9) + 1):
+            now = n_scan * scan_period
+            before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
+            motion = self.advance(now)
+            if self.collided:
+                break
+            # The pipeline only sees the latest poll, so only that one is synthesised: the true
+            # speed at its instant, read off this interval's samples.
+            last_poll = math.floor(now / telemetry_period + 1e-9)
+            if last_poll >= polls:
+                t_poll = last_poll * telemetry_period
+                speed = float(np.interp(t_poll, np.concatenate(([before[0]], motion.time_s)),
+                                        np.concatenate(([before[1]], motion.speed_mps))))
+                telemetry = self.telemetry(speed, t_poll)
+                polls = last_poll + 1
+            scan = self.lidar.scan(self.pose, self.world, now)
+            cmd = self.pipeline.step(scan, telemetry, now)
+            self.vehicle.command(cmd, now + sc.sim.processing_delay_s)
+            self.record(now, cmd)
+        if not self.collided:
+            self.advance(sc.duration_s)
+        return self.result(time.perf_counter() - started)
 
 
 def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = None) -> RunResult:

@@ -1,0 +1,163 @@
+"""`racecar sim --hil`: the real daemon drives the simulated car through the emulated devices.
+
+The agreement tests run the same scenario in lock-step and in HIL mode and compare the
+results; each HIL run takes its duration in real time plus the daemon's start-up (about half a
+second here). The conversions HIL depends on (VESC commands back to speed and steering, the
+config table written for the daemon) are checked without a daemon.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from drivers.vesc_messages import CommId
+from racecar.actuation import Actuator, MotorMode
+from racecar.command import DriveCommand
+from racecar.config import ActuationConfig, ActuationMode, parse_config
+from racecar.sim import cli, hil
+from racecar.sim.runner import RunResult, run_scenario
+from racecar.sim.scenario import Scenario, merge_tables, parse_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+BASE = tomllib.loads((REPO / "config.toml").read_text())
+
+# Starting 20 degrees toward a wall 0.8 m away: the follower turns, overshoots and settles.
+WALL_FOLLOW: dict[str, Any] = {
+    "name": "left wall, 1 m/s", "duration_s": 4.0, "seed": 1,
+    "drive": {"mode": "wall_follow", "side": "left", "speed_mps": 1.0,
+              "desired_distance_m": 0.5},
+    "car": {"pose": [0.0, 0.0, 20.0]},
+    "walls": [{"points": [[-2.0, 0.8], [30.0, 0.8]]}, {"points": [[-2.0, -2.0], [30.0, -2.0]]}],
+}
+# Straight at 1 m/s at a person standing 2.5 m ahead: the gate stops the car short of them.
+STOP_FOR_OBSTACLE: dict[str, Any] = {
+    "name": "straight, person ahead", "duration_s": 3.5, "seed": 2,
+    "drive": {"mode": "straight", "speed_mps": 1.0},
+    "car": {"pose": [0.0, 0.0, 0.0]},
+    "walls": [{"points": [[-2.0, 1.5], [30.0, 1.5]]}, {"points": [[-2.0, -1.5], [30.0, -1.5]]}],
+    "obstacles": [{"center": [2.5, 0.0], "radius_m": 0.2}],
+}
+
+
+# A run in which the daemon held the car for late scans (a loaded machine not keeping real
+# time: its supervisor brakes after 75 ms without a scan) is not comparable; it is run again.
+ATTEMPTS = 3
+
+
+def hil_run(scenario: Scenario) -> tuple[hil.Hil, RunResult]:
+    table = merge_tables(BASE, scenario.config_overrides)
+    run = hil.Hil(scenario, parse_config(table), table)
+    return run, asyncio.run(asyncio.wait_for(run.run(), 60))
+
+
+def both_modes(table: dict[str, Any]) -> tuple[RunResult, RunResult]:
+    scenario = parse_scenario(table)
+    lock = run_scenario(scenario, BASE)
+    for _ in range(ATTEMPTS):
+        run, real = hil_run(scenario)
+        print(f"\n{scenario.name}\n  lock-step {lock.as_dict()}\n  hil       {real.as_dict()}"
+              f"\n  daemon holds {run.holds}")
+        if not run.holds:
+            break
+    assert not run.holds, f"the daemon held the car in all {ATTEMPTS} runs: no real time here"
+    # It really ran on the wall clock, a trace row per scan (a late loop skips one at times).
+    assert real.wall_time_s >= scenario.duration_s
+    assert len(real.trace.time_s) >= 0.9 * len(lock.trace.time_s)
+    assert real.trace.time_s[-1] == pytest.approx(scenario.duration_s, abs=0.06)
+    assert real.sim_time_s == pytest.approx(lock.sim_time_s, abs=0.01)
+    return lock, real
+
+
+def test_a_wall_follow_scores_the_same_in_both_modes() -> None:
+    lock, real = both_modes(WALL_FOLLOW)
+    assert lock.score is not None and real.score is not None
+    assert lock.score < 0.99  # the start is far enough off for the score to tell runs apart
+    assert abs(real.score - lock.score) <= 0.02
+    assert real.collided is lock.collided is False
+    assert real.safety_stops == lock.safety_stops == 0
+    assert real.travel_m == pytest.approx(lock.travel_m, abs=0.05)
+
+
+def test_a_straight_run_stops_for_the_obstacle_in_both_modes() -> None:
+    lock, real = both_modes(STOP_FOR_OBSTACLE)
+    assert real.score is lock.score is None  # straight mode has no wall to score
+    assert real.collided is lock.collided is False
+    assert real.stopped and lock.stopped
+    assert real.safety_stops >= 1 and lock.safety_stops >= 1
+    # One scan period at 1 m/s is 25 mm of travel: the gate's decision can fall a scan apart.
+    assert real.end_distance_m == pytest.approx(lock.end_distance_m, abs=0.03)
+
+
+@pytest.mark.parametrize("mode", [ActuationMode.DUTY, ActuationMode.ERPM])
+def test_vesc_commands_turn_back_into_the_commanded_speed_and_steering(
+        mode: ActuationMode) -> None:
+    cfg = ActuationConfig(mode=mode, speed_to_erpm_offset=120.0)
+    actuator = Actuator(cfg, telemetry_timeout_s=0.1)
+    for speed, steering in [(1.0, 0.2), (2.5, -0.25), (0.0, 0.0), (-0.5, 0.1)]:
+        setpoint = actuator.setpoint(DriveCommand(speed, steering), None, 0.0)
+        # As the daemon sends them: ERPM rounded to an integer (`racecar.motor`).
+        motor, value = ((CommId.SET_DUTY, setpoint.value) if setpoint.motor is MotorMode.DUTY
+                        else (CommId.SET_RPM, round(setpoint.value)))
+        back = hil.command_from_vesc(motor, value, setpoint.servo, cfg)
+        assert back.speed_mps == pytest.approx(speed, abs=1e-3) and not back.brake
+        assert back.steering_rad == pytest.approx(steering, abs=1e-9)
+    brake = actuator.setpoint(DriveCommand(0.0, 0.1, brake=True, reason="front"), None, 0.0)
+    back = hil.command_from_vesc(CommId.SET_CURRENT_BRAKE, brake.value, brake.servo, cfg)
+    assert back.brake and back.speed_mps == 0.0 and back.steering_rad == pytest.approx(0.1)
+    with pytest.raises(hil.HilError, match="SET_CURRENT"):
+        hil.command_from_vesc(CommId.SET_CURRENT, 2.0, brake.servo, cfg)
+
+
+def test_the_daemons_config_file_reads_back_as_the_runs_config() -> None:
+    scenario = parse_scenario({**STOP_FOR_OBSTACLE, "safety": {"footprint_margin_m": 0.05},
+                               "preset": "custom", "vesc": {"port": "/dev/x"}})
+    table = merge_tables(BASE, scenario.config_overrides)
+    table["weird"] = {"inf": math.inf, "list": [1.0, 2.5], "text": 'a "quoted" word'}
+    written = tomllib.loads(hil.to_toml(table))
+    assert written == table
+    del written["weird"]
+    assert parse_config(written) == scenario.config(BASE)
+
+
+def test_a_daemon_that_never_arms_is_an_error_with_its_log(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # No walls: every beam reads "no return", so no scan is healthy and the daemon never arms.
+    monkeypatch.setattr(hil, "STARTUP_TIMEOUT_S", 1.5)
+    scenario = parse_scenario({**STOP_FOR_OBSTACLE, "walls": [], "obstacles": []})
+    with pytest.raises(hil.HilError, match="did not arm within 1.5 s") as err:
+        hil_run(scenario)
+    assert "racecar: started: lidar" in str(err.value)
+
+
+def test_cli_hil_prints_the_same_json_keys_as_lock_step(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "short.toml"
+    path.write_text('name = "short"\nduration_s = 1.0\n[car]\npose = [0.0, 0.0, 0.0]\n'
+                    '[drive]\nmode = "straight"\nspeed_mps = 0.5\n'
+                    '[[walls]]\npoints = [[-1.0, 1.0], [10.0, 1.0], [10.0, -1.0], [-1.0, -1.0]]\n')
+
+    def json_out(*flags: str) -> dict[str, Any]:
+        parser = argparse.ArgumentParser()
+        cli.add_arguments(parser)
+        assert cli.run(parser.parse_args([str(path), "--json", *flags])) == cli.EXIT_OK
+        return json.loads(capsys.readouterr().out)
+
+    real, lock = json_out("--hil"), json_out()
+    assert list(real) == list(lock)
+    assert real["sim_time_s"] == 1.0 and real["wall_time_s"] >= 1.0 > lock["wall_time_s"]
+    assert real["travel_m"] > 0.2  # the daemon drove it (0.5 m/s for most of a second)
+
+
+def test_cli_refuses_hil_with_a_suite(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    assert cli.run(parser.parse_args(["--hil", "--suite", "seed"])) == cli.EXIT_CONFIG
+    assert "--hil runs one scenario" in capsys.readouterr().err
