@@ -3,6 +3,7 @@
     racecar check [--config PATH | --emulated]   open both devices, print what they say, exit
     racecar run [--config PATH]                   drive the car (the systemd service runs this)
     racecar sim [SCENARIO.toml | --suite seed]    run the simulator (lock-step, or --hil)
+    racecar report RUN.mcap [RUN2.mcap ...]       score and summarise recorded runs
 
 Exit codes: 0 success, 1 a device could not be reached or answered wrongly, 2 a bad config or
 bad arguments. Errors are one line on stderr that names the device or the key.
@@ -34,14 +35,14 @@ def default_config_path() -> Path | None:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    from racecar import check, daemon
+    from racecar import check, daemon, report
     from racecar.sim import cli as sim_cli
 
     parser = argparse.ArgumentParser(prog="racecar", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (repeat for more)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module in (("check", check), ("run", daemon), ("sim", sim_cli)):
+    for name, module in (("check", check), ("run", daemon), ("sim", sim_cli), ("report", report)):
         doc = (module.__doc__ or "").strip().splitlines()[0]
         p = sub.add_parser(name, help=doc, description=module.__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)

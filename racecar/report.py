@@ -1,0 +1,440 @@
+"""`racecar report RUN.mcap [RUN2.mcap ...]`: what a recorded run did, from its MCAP file.
+
+For each file: the seed's score (1 / (1 + 0.5 mean |d - desired|), report §3.1) over the wall
+distance, from the simulator's true distance when the file has it, else from the recorded wall
+estimates; the stop events with their reasons, start times and durations; scan-to-command
+latency and scan-rate statistics. Several files print one table, one row a run (the seed team's
+spreadsheet). `--json` prints the same as JSON; `--plot DIR` draws, per file, the distance to
+the wall over time, the commands over time, the path from above (when the file has true poses)
+and the scan at each stop.
+
+This module reads files written by `racecar.recorder` and writes only figures; it needs the
+`mcap` package (the `log` extra) and, for `--plot`, matplotlib (the `plot` extra), imported when
+a figure is drawn. It never touches a device or a config file.
+
+Files are read with MCAP's streaming reader, front to back, so a file cut short by a power loss
+reports everything up to its last complete chunk (and says it was cut short).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# How many stops `--plot` draws the scan of, per run: the first ones, which explain the rest.
+MAX_STOP_SCANS = 6
+# Half the width of the view around the car in those figures, m.
+STOP_VIEW_M = 3.0
+
+
+@dataclass(slots=True)
+class StopEvent:
+    """A stretch of stop commands: when it began (s from the run's start), why, how long."""
+
+    start_s: float
+    reason: str
+    duration_s: float | None  # None: the run ended stopped
+    speed_before_mps: float  # the last command's speed before the stop
+    stopping_distance_m: float | None  # the gate's, when the gate stopped the car
+    position: tuple[float, float] | None  # true (x, y) at the stop, simulator only
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"start_s": round(self.start_s, 3), "reason": self.reason,
+                "duration_s": None if self.duration_s is None else round(self.duration_s, 3),
+                "speed_before_mps": round(self.speed_before_mps, 3),
+                "stopping_distance_m": _r(self.stopping_distance_m, 3),
+                "position": None if self.position is None else [round(v, 3) for v in self.position]}
+
+
+@dataclass(slots=True)
+class Run:
+    """Everything `racecar report` uses from one file, as arrays over time (s, caller's clock)."""
+
+    path: Path
+    truncated: bool = False  # the file ended before its footer: cut short
+    config: dict[str, Any] | None = None
+    scan_time_s: list[float] = field(default_factory=list)  # host receive time
+    scan_sensor_s: list[float] = field(default_factory=list)
+    scan_angles: list[tuple[float, float, int]] = field(default_factory=list)
+    scan_ranges: list[np.ndarray] = field(default_factory=list)  # 0 where the beam was invalid
+    cmd: list[tuple[float, float, float, bool, str, float | None, float | None]] = field(
+        default_factory=list)  # time, speed, steering, stop, reason, latency, stopping distance
+    wall: list[tuple[float, float]] = field(default_factory=list)  # time, distance
+    truth: list[tuple[float, float, float, float, float]] = field(
+        default_factory=list)  # time, x, y, heading, wall distance (NaN: none)
+    telemetry_time_s: list[float] = field(default_factory=list)
+    logs: int = 0
+
+    @property
+    def following(self) -> bool:
+        return self.config is not None and self.config["drive"]["mode"] == "wall_follow"
+
+    @property
+    def desired_m(self) -> float | None:
+        return self.config["drive"]["desired_distance_m"] if self.following else None
+
+    @property
+    def start_s(self) -> float:
+        """The run's first instant: its first scan or command."""
+        firsts = [xs[0] for xs in (self.scan_time_s, [c[0] for c in self.cmd]) if xs]
+        return min(firsts) if firsts else 0.0
+
+
+def _r(x: float | None, digits: int = 4) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(x, digits)
+
+
+def read_run(path: Path) -> Run:
+    """Read a run file front to back; a file cut short yields what its complete chunks hold.
+
+    Raises McapError when the file is not MCAP at all (its first magic is wrong).
+    """
+    from mcap.exceptions import InvalidMagic
+    from mcap.reader import NonSeekingReader
+
+    run = Run(path)
+    with open(path, "rb") as f:
+        # File order, which is the order the recorder was called in; log-time order would
+        # load the whole file before the first message, and lose it all at a cut.
+        messages = NonSeekingReader(f).iter_messages(log_time_order=False)
+        first = True
+        while True:
+            try:
+                _schema, channel, message = next(messages)
+            except StopIteration:
+                break
+            except InvalidMagic:
+                if first:
+                    raise
+                run.truncated = True  # cut inside the closing magic
+                break
+            except Exception:  # noqa: BLE001 - a record cut short: EndOfFile, struct.error,
+                # or the decompressor's own error type (zstandard, lz4) for a partial chunk
+                run.truncated = True
+                break
+            first = False
+            _add(run, channel.topic, json.loads(message.data))
+    return run
+
+
+def _add(run: Run, topic: str, m: dict[str, Any]) -> None:
+    if topic == "/scan":
+        run.scan_time_s.append(m["host_time_s"])
+        run.scan_sensor_s.append(m["sensor_time_s"])
+        ranges = np.asarray(m["ranges"], dtype=np.float32)
+        run.scan_angles.append((m["start_angle"], m["end_angle"], ranges.size))
+        run.scan_ranges.append(ranges)
+    elif topic == "/command":
+        c, v = m["command"], m["verdict"]
+        stopping = v["stopping_distance_m"] if v is not None and v["reason"] else None
+        run.cmd.append((m["time_s"], c["speed_mps"], c["steering_rad"], m["stop"], c["reason"],
+                        m["latency_s"], stopping))
+    elif topic == "/wall":
+        run.wall.append((m["time_s"], m["distance_m"]))
+    elif topic == "/truth":
+        wall = m["wall_distance_m"]
+        run.truth.append((m["time_s"], m["x_m"], m["y_m"], m["heading_rad"],
+                          math.nan if wall is None else wall))
+    elif topic == "/telemetry":
+        run.telemetry_time_s.append(m["host_time_s"])
+    elif topic == "/config":
+        run.config = m["config"]
+    elif topic == "/log":
+        run.logs += 1
+
+
+def seed_score(errors_m: np.ndarray) -> float:
+    """The seed's metric (report §3.1): 1 / (1 + 0.5 * mean |distance - desired|)."""
+    return 1.0 / (1.0 + 0.5 * float(np.mean(errors_m)))
+
+
+def score(run: Run) -> tuple[float | None, float | None, str | None]:
+    """(score, mean |error| m, source): the truth when recorded, else the wall estimates."""
+    desired = run.desired_m
+    if desired is None:
+        return None, None, None
+    for source, values in (("truth", [t[4] for t in run.truth]), ("estimate", [w[1] for w in run.wall])):
+        d = np.asarray(values, dtype=np.float64)
+        d = d[np.isfinite(d)]
+        if d.size:
+            errors = np.abs(d - desired)
+            return seed_score(errors), float(errors.mean()), source
+    return None, None, None
+
+
+def stop_events(run: Run) -> list[StopEvent]:
+    """Each run of consecutive stop commands, from its first command to the next non-stop."""
+    events: list[StopEvent] = []
+    start = run.start_s
+    truth_t = np.asarray([t[0] for t in run.truth])
+    speed_before = 0.0
+    current: StopEvent | None = None
+    for t, speed, _steer, stop, reason, _lat, stopping in run.cmd:
+        if stop and current is None:
+            pos = None
+            if truth_t.size:
+                i = min(int(np.searchsorted(truth_t, t, side="right")) - 1, truth_t.size - 1)
+                row = run.truth[max(i, 0)]
+                pos = (row[1], row[2])
+            current = StopEvent(t - start, reason or "stopped", None, speed_before, stopping, pos)
+            events.append(current)
+        elif not stop:
+            if current is not None:
+                current.duration_s = t - start - current.start_s
+                current = None
+            speed_before = speed
+    return events
+
+
+def _stats_ms(values: list[float]) -> dict[str, float | None]:
+    a = np.asarray(values, dtype=np.float64) * 1e3
+    if not a.size:
+        return {"median_ms": None, "p99_ms": None, "max_ms": None}
+    return {"median_ms": round(float(np.median(a)), 3),
+            "p99_ms": round(float(np.percentile(a, 99)), 3), "max_ms": round(float(a.max()), 3)}
+
+
+def rate_stats(times_s: list[float]) -> dict[str, float | int | None]:
+    """Mean rate, median and longest interval, and the gaps longer than 1.5 median intervals."""
+    t = np.asarray(times_s, dtype=np.float64)
+    if t.size < 2 or t[-1] <= t[0]:
+        return {"rate_hz": None, "median_period_ms": None, "max_gap_ms": None, "gaps": 0}
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    return {"rate_hz": round((t.size - 1) / float(t[-1] - t[0]), 3),
+            "median_period_ms": round(median * 1e3, 3), "max_gap_ms": round(float(dt.max()) * 1e3, 3),
+            "gaps": int(np.count_nonzero(dt > 1.5 * median))}
+
+
+def summarise(run: Run) -> dict[str, Any]:
+    """The report of one run as JSON-ready values."""
+    value, error, source = score(run)
+    stops = stop_events(run)
+    times = [xs for xs in (run.scan_time_s, [c[0] for c in run.cmd]) if xs]
+    duration = max(x[-1] for x in times) - run.start_s if times else 0.0
+    return {
+        "file": str(run.path), "truncated": run.truncated, "duration_s": round(duration, 3),
+        "scans": len(run.scan_time_s), "commands": len(run.cmd),
+        "telemetry": len(run.telemetry_time_s), "logs": run.logs,
+        "desired_distance_m": run.desired_m, "score": _r(value), "mean_abs_error_m": _r(error),
+        "score_source": source, "stops": len(stops), "stop_events": [s.as_dict() for s in stops],
+        "latency": _stats_ms([c[5] for c in run.cmd if c[5] is not None]),
+        # The sensor's own clock: the scan rate without the host's scheduling jitter.
+        "scan_rate": rate_stats(run.scan_sensor_s),
+        "command_rate": rate_stats([c[0] for c in run.cmd]),
+    }
+
+
+_COLUMNS = (  # header, width, how to get it from a summary
+    ("run", 28, lambda s: Path(s["file"]).name + ("*" if s["truncated"] else "")),
+    ("time s", 8, lambda s: f"{s['duration_s']:.1f}"),
+    ("scans", 7, lambda s: str(s["scans"])),
+    ("scan Hz", 8, lambda s: _fmt(s["scan_rate"]["rate_hz"], 1)),
+    ("score", 7, lambda s: _fmt(s["score"], 4)),
+    ("|err| m", 8, lambda s: _fmt(s["mean_abs_error_m"], 3)),
+    ("from", 8, lambda s: s["score_source"] or "-"),
+    ("stops", 6, lambda s: str(s["stops"])),
+    ("lat med ms", 11, lambda s: _fmt(s["latency"]["median_ms"], 2)),
+    ("lat p99 ms", 11, lambda s: _fmt(s["latency"]["p99_ms"], 2)),
+)
+
+
+def _fmt(x: float | None, digits: int) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def table(summaries: list[dict[str, Any]]) -> str:
+    """One row a run; `*` marks a file cut short."""
+    lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w, _) in enumerate(_COLUMNS))]
+    for s in summaries:
+        lines.append("  ".join(get(s).rjust(w) if i else get(s).ljust(w)
+                               for i, (_, w, get) in enumerate(_COLUMNS)))
+    return "\n".join(lines)
+
+
+def stops_text(summary: dict[str, Any]) -> list[str]:
+    name = Path(summary["file"]).name
+    out = []
+    for e in summary["stop_events"]:
+        lasted = "to the end" if e["duration_s"] is None else f"for {e['duration_s']:.3f} s"
+        extra = ("" if e["stopping_distance_m"] is None
+                 else f", stopping distance {e['stopping_distance_m']:.3f} m")
+        out.append(f"{name}: stop at {e['start_s']:.3f} s ({e['reason']}) {lasted}, "
+                   f"from {e['speed_before_mps']:.2f} m/s{extra}")
+    return out
+
+
+# --- figures ---------------------------------------------------------------------------------
+
+
+def plot_run(run: Run, folder: Path) -> list[Path]:
+    """Draw one run's figures into `folder`; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: no display needed, none assumed
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = run.path.stem
+    start = run.start_s
+    stops = stop_events(run)
+    written: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        path = folder / f"{stem}-{name}.png"
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    def shade_stops(ax: Any) -> None:
+        end = max([c[0] for c in run.cmd], default=start) - start
+        for i, e in enumerate(stops):
+            ax.axvspan(e.start_s, e.start_s + (e.duration_s if e.duration_s is not None
+                                                else end - e.start_s),
+                       color="tab:red", alpha=0.15, label="stop" if i == 0 else None)
+
+    if run.wall or run.truth:
+        fig, ax = plt.subplots(figsize=(9, 4))
+        if run.truth:
+            tr = np.asarray(run.truth)
+            ax.plot(tr[:, 0] - start, tr[:, 4], color="tab:blue", label="true distance")
+        if run.wall:
+            w = np.asarray(run.wall)
+            ax.plot(w[:, 0] - start, w[:, 1], ".", ms=2, color="tab:orange", label="wall estimate")
+        if run.desired_m is not None:
+            ax.axhline(run.desired_m, color="k", ls="--", lw=1, label="desired")
+        shade_stops(ax)
+        value, _err, source = score(run)
+        ax.set_title(f"{stem}: distance to the wall"
+                     + (f" (score {value:.4f}, {source})" if value is not None else ""))
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("distance (m)")
+        ax.legend(loc="best")
+        ax.grid(alpha=0.3)
+        save(fig, "distance")
+
+    if run.cmd:
+        c = np.asarray([(t, v, s) for t, v, s, *_ in run.cmd])
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+        ax1.plot(c[:, 0] - start, c[:, 1], color="tab:green")
+        ax1.set_ylabel("speed (m/s)")
+        ax2.plot(c[:, 0] - start, np.degrees(c[:, 2]), color="tab:purple")
+        ax2.set_ylabel("steering (deg)")
+        ax2.set_xlabel("time (s)")
+        for ax in (ax1, ax2):
+            shade_stops(ax)
+            ax.grid(alpha=0.3)
+        ax1.set_title(f"{stem}: commands sent (red: stopped)")
+        save(fig, "commands")
+
+    if run.truth:
+        tr = np.asarray(run.truth)
+        fig, ax = plt.subplots(figsize=(7, 7))
+        ax.plot(tr[:, 1], tr[:, 2], color="tab:blue", label="lidar path")
+        ax.plot(tr[0, 1], tr[0, 2], "o", color="tab:green", label="start")
+        for i, e in enumerate(stops):
+            if e.position is not None:
+                ax.plot(*e.position, "x", color="tab:red", ms=9, mew=2,
+                        label="stop" if i == 0 else None)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{stem}: path from above")
+        ax.legend(loc="best")
+        ax.grid(alpha=0.3)
+        save(fig, "path")
+
+    shown = [e for e in stops if run.scan_time_s][:MAX_STOP_SCANS]
+    if shown:
+        scan_t = np.asarray(run.scan_time_s)
+        cols = min(3, len(shown))
+        rows = math.ceil(len(shown) / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+        for ax in axes.flat[len(shown):]:
+            ax.set_visible(False)
+        for ax, e in zip(axes.flat, shown):
+            # The newest scan at or before the stop: what the gate saw when it stopped.
+            i = max(int(np.searchsorted(scan_t, e.start_s + start, side="right")) - 1, 0)
+            lo, hi, n = run.scan_angles[i]
+            r = run.scan_ranges[i]
+            a = np.linspace(lo, hi, n)
+            ok = r > 0.0
+            # x ahead, y to the left: drawn with ahead pointing up.
+            ax.plot(-(r[ok] * np.sin(a[ok])), r[ok] * np.cos(a[ok]), ".", ms=2, color="tab:blue")
+            ax.plot(0.0, 0.0, "^", color="k", ms=8)
+            # What stops the car is near it: the far walls would shrink it to a dot.
+            ax.set_xlim(-STOP_VIEW_M, STOP_VIEW_M)
+            ax.set_ylim(-0.5 * STOP_VIEW_M, 1.5 * STOP_VIEW_M)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_title(f"stop at {e.start_s:.2f} s: {e.reason}")
+            ax.set_xlabel("right (m)")
+            ax.set_ylabel("ahead (m)")
+            ax.grid(alpha=0.3)
+        save(fig, "stops")
+    return written
+
+
+# --- the `racecar report` command ------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", type=Path, nargs="+", metavar="RUN.mcap",
+                        help="run files written by `racecar run` or `racecar sim` ([log] section)")
+    parser.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                        help="write each run's figures (PNG) into DIR")
+    parser.add_argument("--json", action="store_true",
+                        help="print the report as JSON: an object, or a list for several files")
+
+
+def run(args: argparse.Namespace) -> int:
+    from racecar.cli import EXIT_CONFIG, EXIT_OK
+
+    try:
+        import mcap  # noqa: F401
+    except ImportError:
+        print("racecar report: needs the mcap package (pip install 'racecar[log]')",
+              file=sys.stderr)
+        return EXIT_CONFIG
+    if args.plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            print("racecar report: --plot needs matplotlib (pip install 'racecar[plot]')",
+                  file=sys.stderr)
+            return EXIT_CONFIG
+    from mcap.exceptions import McapError
+
+    runs: list[Run] = []
+    for path in args.files:
+        try:
+            runs.append(read_run(path))
+        except OSError as err:
+            print(f"racecar report: {path}: cannot read: {err.strerror}", file=sys.stderr)
+            return EXIT_CONFIG
+        except McapError as err:
+            print(f"racecar report: {path}: not an MCAP run file: {err}", file=sys.stderr)
+            return EXIT_CONFIG
+    summaries = [summarise(r) for r in runs]
+    if args.plot is not None:
+        for r, s in zip(runs, summaries):
+            s["figures"] = [str(p) for p in plot_run(r, args.plot)]
+    if args.json:
+        print(json.dumps(summaries if len(summaries) > 1 else summaries[0], indent=2))
+        return EXIT_OK
+    print(table(summaries))
+    for s in summaries:
+        for line in stops_text(s):
+            print(line)
+        for fig in s.get("figures", []):
+            print(f"wrote {fig}")
+    if any(s["truncated"] for s in summaries):
+        print("* cut short (no footer): read up to the last complete chunk")
+    return EXIT_OK

@@ -1,0 +1,157 @@
+"""`racecar report`: a recorded run with known distances gives the seed's score and the stop
+events it was built with; the truth wins over the estimates when a run has it; several files are
+one table; --json and --plot; a cut-short file is reported as such; and the score of a recorded
+simulated run is the one the simulator computed for it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_recorder import PERIOD_S, record_synthetic_run
+
+from racecar import report
+from racecar.command import DriveCommand, StopReason
+from racecar.config import Config, DriveConfig, DriveMode
+from racecar.recorder import LogConfig, Recorder
+
+DESIRED = Config().drive.desired_distance_m
+
+
+def _record(folder: Path, name: str, **kwargs: object) -> Path:
+    with Recorder(LogConfig(folder=str(folder)), run_name=name) as rec:
+        record_synthetic_run(rec, **kwargs)  # type: ignore[arg-type]
+    (path,) = rec.stats.files
+    return path
+
+
+def _main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    report.add_arguments(parser)
+    return report.run(parser.parse_args(argv))
+
+
+def test_known_distances_give_the_seeds_score_and_the_stop_events(tmp_path: Path) -> None:
+    # Estimates alternate 0.1 m either side of the desired distance: mean |error| = 0.1 m.
+    path = _record(tmp_path, "est", n=200, stops=((40, 60, "path"), (180, 200, "no_data")),
+                   wall_m=lambda i: DESIRED + (0.1 if i % 2 else -0.1))
+    s = report.summarise(report.read_run(path))
+    assert s["score_source"] == "estimate"
+    assert s["mean_abs_error_m"] == pytest.approx(0.1)
+    assert s["score"] == pytest.approx(1.0 / (1.0 + 0.5 * 0.1), abs=1e-4)
+    assert not s["truncated"] and s["scans"] == s["commands"] == 200
+    first, last = s["stop_events"]
+    # Times from the run's first message (the first scan at 0); commands lag scans by 2 ms.
+    assert first == {"start_s": 1.002, "reason": "path", "duration_s": 0.5,
+                     "speed_before_mps": 1.0, "stopping_distance_m": 0.36, "position": None}
+    assert last["reason"] == "no_data" and last["duration_s"] is None  # stopped at the end
+    assert last["start_s"] == pytest.approx(180 * PERIOD_S + 0.002)
+    assert s["stops"] == 2
+    assert s["latency"] == {"median_ms": 2.0, "p99_ms": 2.0, "max_ms": 2.0}
+    # The sensor clock ticks 25 ms a scan: 40 Hz, no gaps.
+    assert s["scan_rate"] == {"rate_hz": 40.0, "median_period_ms": 25.0, "max_gap_ms": 25.0,
+                              "gaps": 0}
+
+
+def test_the_true_distance_wins_over_the_estimates(tmp_path: Path) -> None:
+    path = _record(tmp_path, "sim", n=100, wall_m=lambda i: DESIRED + 0.2, truth=True)
+    run = report.read_run(path)
+    assert report.score(run)[2] == "truth"
+    assert report.summarise(run)["score"] == pytest.approx(1.0 / 1.1, abs=1e-4)
+
+
+def test_no_score_in_straight_mode(tmp_path: Path) -> None:
+    straight = Config(drive=DriveConfig(mode=DriveMode.STRAIGHT))
+    s = report.summarise(report.read_run(_record(tmp_path, "s", n=20, config=straight)))
+    assert s["score"] is None and s["score_source"] is None and s["desired_distance_m"] is None
+
+
+def test_several_files_make_one_table_one_row_a_run(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    paths = [_record(tmp_path, f"run{i}", n=40 + 20 * i, wall_m=lambda j, i=i: DESIRED + 0.1 * i)
+             for i in range(3)]
+    assert _main([str(p) for p in paths]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:2] == ["run", "time"]
+    rows = lines[1:4]
+    assert [r.split()[0] for r in rows] == [p.name for p in paths]
+    assert [r.split()[4] for r in rows] == ["1.0000", f"{1 / 1.05:.4f}", f"{1 / 1.1:.4f}"]
+    assert [r.split()[2] for r in rows] == ["40", "60", "80"]
+    assert len(lines) == 4
+
+    assert _main([str(p) for p in paths] + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [Path(s["file"]).name for s in out] == [p.name for p in paths]
+
+
+def test_plots_are_written_for_every_figure(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    path = _record(tmp_path, "sim", n=200, stops=((80, 100, "path"), (150, 160, "front")),
+                   wall_m=lambda i: DESIRED + 0.1 * math.sin(i / 20.0), truth=True)
+    figures = tmp_path / "figures"
+    assert _main([str(path), "--plot", str(figures), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    names = sorted(Path(f).name for f in s["figures"])
+    assert names == ["sim-000-commands.png", "sim-000-distance.png", "sim-000-path.png",
+                     "sim-000-stops.png"]
+    for name in names:
+        data = (figures / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    # Stop positions come from the truth: the lidar is at x = 0.1 m a scan.
+    assert s["stop_events"][0]["position"] == [8.0, 0.0]
+
+
+def test_a_file_cut_short_is_reported_and_marked(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    path = _record(tmp_path, "cut", n=300)
+    data = path.read_bytes()
+    cut = tmp_path / "cut-short.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    run = report.read_run(cut)
+    assert run.truncated and 0 < len(run.cmd) < 300
+    assert _main([str(cut)]) == 0
+    out = capsys.readouterr().out
+    assert "cut-short.mcap*" in out and "cut short" in out
+
+
+def test_a_file_that_is_not_mcap_is_a_one_line_error(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("not a run file at all")
+    assert _main([str(bad)]) == 2
+    assert "not an MCAP run file" in capsys.readouterr().err
+    assert _main([str(tmp_path / "missing.mcap")]) == 2
+
+
+def test_a_recorded_simulated_run_reproduces_the_simulators_score(tmp_path: Path) -> None:
+    """The simulator's own trace recorded as the simulator will record it: same score, same stops."""
+    from racecar.sim.runner import LockStep
+    from racecar.sim.scenario import builtin_scenario
+
+    scenario = builtin_scenario()
+    config = scenario.config(None)
+    result = LockStep(scenario, config).run()
+    tr = result.trace
+    assert result.score is not None and result.safety_stops >= 1
+    with Recorder(LogConfig(folder=str(tmp_path)), run_name="demo") as rec:
+        rec.config(config, 0.0)
+        for i in range(tr.time_s.size):
+            t = float(tr.time_s[i])
+            rec.truth(t, (float(tr.x_m[i]), float(tr.y_m[i]), float(tr.heading_rad[i])),
+                      float(tr.speed_mps[i]), float(tr.wall_distance_m[i]),
+                      float(tr.clearance_m[i]))
+            stop = bool(tr.stop[i])
+            cmd = DriveCommand(float(tr.command_speed_mps[i]), float(tr.command_steering_rad[i]),
+                               brake=stop, reason=StopReason.PATH if stop else StopReason.NONE)
+            rec.command(cmd, None, None, t)
+    s = report.summarise(report.read_run(rec.stats.files[0]))
+    assert s["score_source"] == "truth"
+    assert s["score"] == round(result.score, 4)
+    errors = np.abs(tr.wall_distance_m[np.isfinite(tr.wall_distance_m)] - DESIRED)
+    assert s["mean_abs_error_m"] == pytest.approx(float(errors.mean()), abs=1e-4)
+    assert s["stops"] == result.safety_stops
