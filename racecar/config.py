@@ -193,6 +193,9 @@ class StoppingModel(str, enum.Enum):
 class SpeedSource(str, enum.Enum):
     COMMAND = "command"  # the desired command's speed (the seed's "last drive command")
     MAX_MEASURED = "max_measured"  # the larger of that and the VESC's measured speed
+    # The fastest the car can be when the brake acts: fresh measured speed plus what the motor
+    # can add in the telemetry's age and the reaction time, never above what it was told.
+    REACHABLE = "reachable"
 
 
 class ActuationMode(str, enum.Enum):
@@ -221,15 +224,18 @@ class WallFollowConfig:
     keep_fraction: float = param(0.8, lo=0.05, hi=1.0,
                                  doc="proportion of the chosen points kept, closest first")
     fit: FitMethod = param(FitMethod.TLS, doc="ols (the seed's y-on-x) or tls (orientation-free)")
-    lookahead_m: float = param(0.7, lo=0.0, hi=5.0,
+    lookahead_m: float = param(0.9, lo=0.0, hi=5.0,
                                doc="steer on the wall distance this far ahead; 0 = at the lidar")
+    limit_turns: bool = param(True, doc="cap steering so the inner side clears points beside it")
+    turn_clearance_m: float = param(0.02, lo=0.0, hi=1.0,
+                                    doc="turn limit: clearance beyond the gate's side cushion")
 
 
 @dataclass(frozen=True, slots=True)
 class PidConfig:
     """The PID from wall distance error to steering (report section 2.1.3) and its repairs."""
 
-    kp: float = param(1.0, lo=0.0, hi=20.0, doc="rad of steering per m of error")
+    kp: float = param(1.5, lo=0.0, hi=20.0, doc="rad of steering per m of error")
     ki: float = param(0.1, lo=0.0, hi=20.0, doc="rad per m s of integrated error")
     kd: float = param(0.03, lo=0.0, hi=5.0, doc="rad per m/s of error rate")
     dt_from_scan: bool = param(True, doc="dt from scan timestamps; false = assumed_dt_s always")
@@ -268,7 +274,8 @@ class SafetyConfig:
 
     method: SafetyMethod = param(SafetyMethod.FOOTPRINT, doc="cones or footprint")
     stopping_model: StoppingModel = param(StoppingModel.PHYSICAL, doc="seed or physical")
-    speed_source: SpeedSource = param(SpeedSource.MAX_MEASURED, doc="command or max_measured")
+    speed_source: SpeedSource = param(SpeedSource.REACHABLE,
+                                      doc="command, max_measured or reachable")
     front_cone_deg: float = param(30.0, lo=1.0, hi=180.0, doc="full width of the front cone")
     side_cone_inner_deg: float = param(20.0, lo=0.0, hi=180.0,
                                        doc="side cones start this far from straight ahead")
@@ -291,10 +298,15 @@ class SafetyConfig:
     actuation_delay_s: float = param(0.03, lo=0.0, hi=1.0, doc="command to braking torque")
     brake_decel_mps2: float = param(5.0, lo=0.5, hi=20.0,
                                     doc="braking deceleration: 6 m/s^2 grip with a 1.2 margin")
-    footprint_margin_m: float = param(0.04, lo=0.0, hi=1.0,
-                                      doc="cushion at the car's sides and rear (the seed's 0.04)")
-    footprint_front_margin_m: float = param(0.04, lo=0.0, hi=1.0,
-                                            doc="cushion ahead of the bumper (see config.toml)")
+    max_accel_mps2: float = param(4.0, lo=0.1, hi=50.0,
+                                  doc="reachable: the most the motor speeds the car up")
+    footprint_margin_m: float = param(0.09, lo=0.0, hi=1.0,
+                                      doc="cushion at the car's sides and rear")
+    footprint_front_margin_m: float = param(0.09, lo=0.0, hi=1.0,
+                                            doc="cushion ahead of the bumper")
+    side_margin_gap_fraction: float = param(0.4, lo=0.0, hi=1.0,
+                                            doc="side cushion <= this x (desired distance - "
+                                                "half width): never wider than the task allows")
     latch: bool = param(True, doc="a stop holds until the path has been clear release_clear_s")
     release_clear_s: float = param(0.3, lo=0.0, hi=10.0, doc="clear time needed to release")
     release_margin_m: float = param(0.1, lo=0.0, hi=2.0,

@@ -53,11 +53,18 @@ TABLE: tuple[Row, ...] = (
         "nearer front points, so the fitted wall bends into the corner"),
     Row("wall_follow.fit",                 "ols",     "tls",
         "perpendicular distances fit a wall of any orientation; y-on-x fails on a wall ahead"),
-    Row("wall_follow.lookahead_m",         0.0,       0.7,
-        "steer on the distance 0.7 m ahead: damping ratio ~0.9 with kp 1.0, wheelbase 0.325 m "
-        "and the lidar 0.27 m ahead of the rear axle"),
-    Row("pid.kp",                          0.8,       1.0,
-        "the lookahead damps the loop, so a stiffer kp settles in ~2.5 m of travel"),
+    Row("wall_follow.lookahead_m",         0.0,       0.9,
+        "steer on the distance 0.9 m ahead: damping ratio (0.9 + 0.27) / 2 x sqrt(kp / 0.325) "
+        "~1.3 with kp 1.5 (the lidar 0.27 m ahead of the rear axle), no overshoot; it also "
+        "turns into a concave corner early enough for the gate's 0.09 m cushion (0.7 m and "
+        "kp 1.0: the gate stopped the turn for good, score 0.956; now 0.985, no stop)"),
+    Row("wall_follow.limit_turns",         False,     True,
+        "the convex corner at 0.25 m: full lock swept the inner side over the corner and the "
+        "gate held the car for good (travel 5.1 of 17 m); capped, it drives all 17 m with no "
+        "stop (score 0.968, 0.078 m from the corner at worst)"),
+    Row("pid.kp",                          0.8,       1.5,
+        "the lookahead damps the loop, so a stiffer kp settles sooner: Table I's worst straight "
+        "row (right, 1.5 m/s) 0.9803 with kp 1.0 and 0.7 m, 0.9823 now"),
     Row("pid.ki",                          0.2,       0.1,
         "only trims a steering bias; clamped, so a smaller gain is enough"),
     Row("pid.dt_from_scan",                False,     True,
@@ -79,8 +86,10 @@ TABLE: tuple[Row, ...] = (
         "beside a straight path"),
     Row("safety.stopping_model",           "seed",    "physical",
         "reaction time x v + v^2 / 2a, not a flat 0.85 m above 1.5 m/s"),
-    Row("safety.speed_source",             "command", "max_measured",
-        "the car may be faster than it was asked to be"),
+    Row("safety.speed_source",             "command", "reachable",
+        "the car may be faster than it was asked to be, but not faster than its motor can make "
+        "it by the time the brake acts: Table II at 4 m/s head-on stopped 1.04 m short with "
+        "max_measured (it assumed 4 m/s at ~2.9), 0.44 m with reachable"),
     Row("safety.latch",                    False,     True,
         "a stop holds until the path is clear for release_clear_s: no stop-and-go chatter"),
     Row("safety.min_valid_fraction",       0.0,       0.25,
@@ -99,6 +108,7 @@ TABLE: tuple[Row, ...] = (
     Row("safety.seed_stop_speed_mps",      1.5,       1.5,    "report §2.2.2"),
     Row("safety.seed_stop_flat_m",         0.85,      0.85,   "report §2.2.2"),
     # -- our repairs' values, unused by the seed's switches ----------------------------------------
+    Row("wall_follow.turn_clearance_m",    0.02,      0.02,   "2x the lidar's noise: no flicker"),
     Row("pid.max_dt_s",                    0.2,       0.2,    "8 lost scans restart the D term"),
     Row("pid.integral_limit_m_s",          0.5,       0.5,    "x ki 0.1: 0.05 rad of trim at most"),
     Row("speed.min_speed_mps",             0.3,       0.3,    "above the VESC's ~0.2 m/s minimum"),
@@ -109,10 +119,18 @@ TABLE: tuple[Row, ...] = (
     Row("safety.processing_delay_s",       0.005,     0.005,  "a step is < 0.1 ms; 5 ms: jitter"),
     Row("safety.actuation_delay_s",        0.03,      0.03,   "seed-notes: command to torque"),
     Row("safety.brake_decel_mps2",         5.0,       5.0,    "6 m/s^2 grip, 1.2 margin"),
-    Row("safety.footprint_margin_m",       0.04,      0.04,   "the report's cushion"),
-    Row("safety.footprint_front_margin_m", 0.04,      0.04,   "0.1 is the report's goal; see toml"),
+    Row("safety.max_accel_mps2",           4.0,       4.0,
+        "seed-notes' +3 m/s^2 with a 1.33 margin: measure the car"),
+    Row("safety.footprint_margin_m",       0.09,      0.09,
+        "the report's 0.1 m goal: Table II at +-80 deg ended 0.056 m off the wall with 0.04, "
+        "0.112 m now"),
+    Row("safety.footprint_front_margin_m", 0.09,      0.09,
+        "Tables II and III at 0.5-1 m/s ended 0.065-0.09 m short with 0.04, 0.115-0.14 now"),
+    Row("safety.side_margin_gap_fraction", 0.4,       0.4,
+        "a wall followed at 0.25 m leaves 0.11 m: the side cushion is 0.044 m there"),
     Row("safety.release_clear_s",          0.3,       0.3,    "12 clear scans before moving on"),
-    Row("safety.release_margin_m",         0.1,       0.1,    "10x the lidar's noise: no chatter"),
+    Row("safety.release_margin_m",         0.1,       0.1,
+        "10x the lidar's noise: no chatter; as free path, so a car beside a close wall releases"),
 )
 
 

@@ -4,15 +4,19 @@ Owns the seed's safety controller (report §2.2) and our repairs, each switched 
 - the stopping distance: the seed's fit (0.33 s x v up to 1.5 m/s, 0.85 m above) or physics
   (reaction time x v + v^2 / (2 a_brake), the reaction time being one scan period, the
   processing and the actuation delay);
-- the speed in it: the desired command's (the seed's "last drive command") or the larger of that
+- the speed in it: the desired command's (the seed's "last drive command"), the larger of that
   and the speed the VESC measures (stale or missing telemetry: also the last forward speed the
-  gate let through, even across stops, so the car is never assumed slower than it may be);
+  gate let through, even across stops, so the car is never assumed slower than it may be), or
+  the speed the car can reach before the brake acts (fresh telemetry: the measured speed plus
+  `max_accel_mps2` over the telemetry's age and the reaction time, capped by what it was told;
+  otherwise, and for a held car's release, as the larger-of rule);
 - the test: the seed's three cones (front +-15 deg, sides 20-40 deg, each the median of its
   lowest 25 % of ranges, stop when nearest - stopping <= 0.25 m in front or 0.18 m at the sides,
-  a side stop only while the front is under 0.8 m), or the car's footprint swept along the
+  a side stop only while the front is under 0.8 m), or the car's footprint (with its cushions,
+  the side one never wider than a fraction of the gap to the followed wall) swept along the
   commanded arc over the stopping distance, against every usable point;
-- the latch: once stopped, held until the test, with `release_margin_m` more clearance, has
-  passed for `release_clear_s`;
+- the latch: once stopped, held until the test, with `release_margin_m` more clearance (for
+  the footprint, that much more free path along the arc), has passed for `release_clear_s`;
 - fail-safe inputs: too few usable ranges where the test looks, or a non-finite command, stop.
 
 The gate restricts forward motion only: a command with speed <= 0 (a stop, or backing up) passes
@@ -40,14 +44,32 @@ from racecar.geometry import Footprint, ScanPoints, median_of_lowest, swept_mask
 _FORWARD_HALF_ANGLE_RAD = 0.5 * math.pi
 
 
+def reaction_time_s(cfg: SafetyConfig) -> float:
+    """From an obstacle appearing to braking torque: a scan period, processing, actuation."""
+    return cfg.scan_period_s + cfg.processing_delay_s + cfg.actuation_delay_s
+
+
 def stopping_distance_m(speed_mps: float, cfg: SafetyConfig) -> float:
     """How far the car travels after the gate decides to stop, from `speed_mps` (>= 0)."""
     if cfg.stopping_model is StoppingModel.SEED:
         if speed_mps <= cfg.seed_stop_speed_mps:
             return cfg.seed_stop_time_s * speed_mps
         return cfg.seed_stop_flat_m
-    reaction_s = cfg.scan_period_s + cfg.processing_delay_s + cfg.actuation_delay_s
-    return reaction_s * speed_mps + speed_mps * speed_mps / (2.0 * cfg.brake_decel_mps2)
+    return reaction_time_s(cfg) * speed_mps + speed_mps * speed_mps / (2.0 * cfg.brake_decel_mps2)
+
+
+def gate_footprint(config: Config) -> Footprint:
+    """The car's rectangle with the gate's cushions.
+
+    The side cushion is at most `side_margin_gap_fraction` of the gap the task itself asks for
+    between the car's side and the wall it follows (desired distance - half width): a cushion
+    wider than that gap would make the gate refuse the very path the task sets.
+    """
+    car, cfg = config.car, config.safety
+    gap = max(config.drive.desired_distance_m - car.half_width_m, 0.0)
+    side = min(cfg.footprint_margin_m, cfg.side_margin_gap_fraction * gap)
+    return Footprint(car.front_m, car.rear_m, car.half_width_m, car.rear_axle_m,
+                     car.wheelbase_m).expanded(side, cfg.footprint_front_margin_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,10 +98,8 @@ class Gate:
         self._actuation = config.actuation
         self._telemetry_timeout_s = config.vesc.telemetry_timeout_s
         self._steer_lo, self._steer_hi = steering_range
-        car = config.car
-        self._box = Footprint(car.front_m, car.rear_m, car.half_width_m, car.rear_axle_m,
-                              car.wheelbase_m).expanded(config.safety.footprint_margin_m,
-                                                        config.safety.footprint_front_margin_m)
+        self._box = gate_footprint(config)
+        self._reaction_s = reaction_time_s(self._cfg)
         self._masks_version = -1
         self._cones: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.empty(0, dtype=bool),) * 3
         self._region = np.empty(0, dtype=bool)
@@ -117,12 +137,23 @@ class Gate:
                        now_s: float) -> float:
         """The speed the stopping distance is computed for (>= 0)."""
         commanded = max(desired_mps, 0.0)
-        if self._cfg.speed_source is SpeedSource.COMMAND:
+        source = self._cfg.speed_source
+        if source is SpeedSource.COMMAND:
             return commanded
         if telemetry is None:
             return max(commanded, self._last_speed_mps)
         measured = abs(measured_speed_mps(telemetry, self._actuation))
-        if now_s - telemetry.host_time_s <= self._telemetry_timeout_s:
+        age_s = now_s - telemetry.host_time_s
+        # A held car is judged for the speed it is told to resume, not the little it could
+        # gain before the next scan: otherwise every release would creep it closer.
+        if (0.0 <= age_s <= self._telemetry_timeout_s and source is SpeedSource.REACHABLE
+                and not self._latched):
+            # Until the brake acts the car runs on the last command let through or this one,
+            # gaining at most max_accel_mps2 from the speed measured age_s ago.
+            told = max(commanded, self._last_speed_mps)
+            gained = measured + self._cfg.max_accel_mps2 * (age_s + self._reaction_s)
+            return max(measured, min(told, gained))
+        if age_s <= self._telemetry_timeout_s:
             return max(commanded, measured)
         # Stale: the car may still be as fast as anything it was last told or seen to be.
         return max(commanded, self._last_speed_mps, measured)
@@ -141,8 +172,10 @@ class Gate:
         if seen == 0 or seen < cfg.min_valid_fraction * self._region_beams:
             return StopReason.NO_DATA, nan, nan, nan, 0
         if cfg.method is SafetyMethod.FOOTPRINT:
-            box = self._box.expanded(extra_m)
-            hits = int(np.count_nonzero(swept_mask(points.x, points.y, box, steering_rad, stop_m)))
+            # The hysteresis is more free path along the arc, not a wider car: a wider box
+            # would never release beside a wall followed closer than the margin allows.
+            hits = int(np.count_nonzero(swept_mask(points.x, points.y, self._box, steering_rad,
+                                                   stop_m + extra_m)))
             return (StopReason.PATH if hits else StopReason.NONE), nan, nan, nan, hits
         # A side cone with no usable range sees nothing near (the seed's "inf" for no return);
         # the front cone must see something: it is what justifies moving at all.

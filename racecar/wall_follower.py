@@ -11,6 +11,10 @@ Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by
 - the PID (`Pid`) on the error of that distance, or of the distance predicted `lookahead_m`
   ahead, giving the steering angle: left positive, so following a left wall too far from it
   steers left;
+- the turn limit: steering toward either side capped so that the car's inner side, on its
+  turning circle, keeps `turn_clearance_m` beyond the gate's side cushion from every point
+  beside the car (a convex corner, a wall followed closely), so the follower never asks for
+  an arc the gate must refuse;
 - the speed: constant, or adapted to the turn and the free distance ahead.
 
 It produces the *desired* command only. The gate (`racecar.safety`) decides what reaches the
@@ -28,6 +32,7 @@ import numpy as np
 from racecar.command import DriveCommand, StopReason
 from racecar.config import Config, FitMethod, FollowSide, PidConfig
 from racecar.geometry import ScanPoints, median
+from racecar.safety import gate_footprint
 
 # A fit whose points spread less than this (m^2 of variance per point, about 0.03 mm) along
 # the axis it needs is degenerate: all points at one place, or (OLS) a line along x = const.
@@ -152,6 +157,11 @@ class Pid:
         return output
 
 
+def _turning_radius_m(wheelbase_m: float, steering_rad: float) -> float:
+    """The rear axle's turning radius at `steering_rad` (infinite unless it turns that way)."""
+    return wheelbase_m / math.tan(steering_rad) if steering_rad > 0.0 else math.inf
+
+
 class FollowMode(enum.Enum):
     FOLLOW = "follow"  # a wall is fitted and the car may move
     LOST = "lost"  # no usable fit: the desired command is a stop
@@ -174,9 +184,18 @@ class WallFollower:
         lo, hi = steering_range
         # The PID's output u is "toward the wall" positive; steering = side x u.
         self._pid = Pid(config.pid, lo, hi) if self._side > 0 else Pid(config.pid, -hi, -lo)
-        self._corridor_m = config.car.half_width_m + config.safety.footprint_margin_m
+        # The gate's box, side cushion included: the speed and turn limits keep out of it.
+        self._corridor_m = gate_footprint(config).half_width_m
         self._front_m = config.car.front_m
+        self._rear_m = config.car.rear_m
+        self._rear_axle_m = config.car.rear_axle_m
         self._wheelbase_m = config.car.wheelbase_m
+        self._turn_width_m = self._corridor_m + config.wall_follow.turn_clearance_m
+        self._beside_mid_m = 0.5 * (self._front_m - self._rear_m)
+        self._beside_half_m = 0.5 * (self._front_m + self._rear_m)
+        # Points farther to the side than the tightest turning radius (either way) bound no turn.
+        self._band_m = max(_turning_radius_m(self._wheelbase_m, -lo),
+                           _turning_radius_m(self._wheelbase_m, hi))
         self._masks_version = -1
         self._side_mask = np.empty(0, dtype=bool)
         self._front_mask = np.empty(0, dtype=bool)
@@ -236,7 +255,45 @@ class WallFollower:
         measured = wall.ahead_m
         u = self._pid.update(measured - self._drive.desired_distance_m, measured, time_s)
         steering = self._side * u
+        if self._wall.limit_turns and steering != 0.0:
+            toward = math.copysign(1.0, steering)
+            steering = toward * min(abs(steering), self._turn_limit(points, toward))
         return DriveCommand(self._adapted_speed(points, steering), steering)
+
+    def _turn_limit(self, points: ScanPoints, toward: float) -> float:
+        """The most steering (rad, >= 0) toward side `toward` (+1 left, -1 right) whose turn
+        keeps the car's inner side clear of the points beside it.
+
+        Turning left at radius R about the centre (-rear_axle, R), the car's nearest part to the
+        centre is its left side at the rear axle, R - w away (w the half width with the gate's
+        side cushion and `turn_clearance_m`). A point at (px, py) with py > w, nearer the centre
+        than that, is never touched: (px + a)^2 + (R - py)^2 < (R - w)^2, i.e. the curvature
+        1/R < 2 (py - w) / ((px + a)^2 + py^2 - w^2). Only the points beside the car (between
+        its bumpers) bound the turn: those ahead are the gate's and the PID's to handle, and
+        bounding by them would forbid any turn toward a wall. Nor do points farther to the side
+        than the tightest turning radius (the larger of the two ways): the car reaches them, if
+        at all, only after a quarter turn (and the bound, ~2/|py|, would forbid every tight turn
+        in an open hall); out there the bound is already past the servo's limit whenever
+        |px + a| < R - w, as for any car whose bumpers are within its turning radius.
+        A point within w but outside the gate's strip forbids turning toward it at all (never
+        forces a turn away: the bound is at least 0); one inside the strip is the gate's, which
+        stops for it. Right turns mirror y.
+        """
+        x = points.x
+        # Between the bumpers: |x - mid| <= half the length (NaN: never).
+        along = x - self._beside_mid_m
+        idx = np.flatnonzero(np.abs(along, out=along) <= self._beside_half_m)
+        lateral = toward * points.y[idx]
+        near = np.flatnonzero((lateral > self._corridor_m) & (lateral <= self._band_m))
+        if near.size == 0:
+            return math.inf
+        px = x[idx[near]] + self._rear_axle_m
+        w = self._turn_width_m
+        gap = np.maximum(lateral[near] - w, 0.0)
+        # (px + a)^2 + py^2 - w^2 = (px + a)^2 + gap (gap + 2 w); the tiny term keeps a point
+        # exactly at the rear axle and at w (0 / 0) a bound of 0.
+        curvature = 2.0 * float((gap / (px * px + gap * (gap + 2.0 * w) + 1e-12)).min())
+        return math.atan(self._wheelbase_m * curvature)
 
     def _adapted_speed(self, points: ScanPoints, steering_rad: float) -> float:
         """drive.speed_mps, lowered for the turn's lateral acceleration and the free way ahead.

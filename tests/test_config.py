@@ -152,7 +152,7 @@ def test_a_preset_still_validates_the_values_it_replaces():
 
 def test_custom_uses_the_file_and_defaults_are_the_best_column():
     assert parse_config({"preset": "custom", "pid": {"kp": 5.0}}).pid.kp == 5.0
-    assert parse_config({"preset": "best", "pid": {"kp": 5.0}}).pid.kp == 1.0
+    assert parse_config({"preset": "best", "pid": {"kp": 5.0}}).pid.kp == 1.5
     assert parse_config({"preset": "custom"}) == dataclasses.replace(Config(), preset=Preset.CUSTOM)
     defaults = {s.key: (s.default.value if isinstance(s.default, enum.Enum) else s.default)
                 for s in SPECS}

@@ -19,6 +19,7 @@ from drivers.types import Telemetry
 from racecar.command import DriveCommand, StopReason
 from racecar.config import parse_config
 from racecar.pipeline import Pipeline
+from racecar.sim.suite import run_job, suite_jobs
 from synthetic_scans import Circle, Segment, beam_angles, cast, make_scan, wall, world_scan
 
 DT = 0.025  # one scan at 40 Hz
@@ -285,3 +286,41 @@ def test_a_person_stepping_in_is_missed_wherever_braking_can_stop(speed, distanc
             (px, _), radius = person[0]
             clearance = min(clearance, px - radius - (car.lidar[0] + 0.21))
     assert person and clearance > 0.0 and car.speed == 0.0
+
+
+# -- the simulator's own runs of the seed's experiments, for best ---------------------------------
+
+
+def suite_run(name: str):
+    """One row of `racecar sim --suite seed` for best (first trial), as the suite runs it."""
+    (job,) = [j for j in suite_jobs(1) if j.preset == "best" and j.scenario["name"] == name]
+    return run_job(job, {}).result
+
+
+def test_best_drives_round_the_convex_corner_at_a_quarter_metre_without_a_stop():
+    # Table I's convex corner (0.25 m desired): at full lock the inner side swept over the
+    # corner, the gate stopped the car 5 m in and never released it (score 0.9855 of a parked
+    # car). With the turn capped it drives all 17 m and never stops.
+    r = suite_run("Left Convex Slow")
+    assert r.safety_stops == 0 and not r.collided
+    assert r.travel_m > 16.5
+    assert r.min_clearance_m > 0.05
+    assert r.score > 0.96
+
+
+def test_best_turns_the_concave_corner_without_a_stop_and_scores_the_target():
+    r = suite_run("Left Concave Slow")
+    assert r.safety_stops == 0 and r.travel_m > 16.0
+    assert r.score >= 0.98
+
+
+@pytest.mark.parametrize("name", ["wall 4 m/s +0 deg", "wall 3.5 m/s +0 deg",
+                                  "wall 0.5 m/s +80 deg", "wall 0.5 m/s +0 deg",
+                                  "wall 1 m/s -80 deg"])
+def test_best_stops_at_least_a_tenth_and_at_most_half_a_metre_from_the_wall(name):
+    # Table II's targets. At 4 m/s head-on the gate assumed the commanded 4 m/s while the car,
+    # still accelerating, made ~2.9: it stopped 1.04 m short. With 0.04 m cushions it ended
+    # 0.056 m off the wall at 80 degrees and 0.076 m head-on at 0.5 m/s.
+    r = suite_run(name)
+    assert not r.collided and r.stopped and r.safety_stops == 1
+    assert 0.10 <= r.min_clearance_m and r.end_distance_m <= 0.5

@@ -13,7 +13,7 @@ from drivers.types import Scan, Telemetry
 from racecar.command import DriveCommand, StopReason
 from racecar.config import parse_config
 from racecar.geometry import Footprint, ScanPoints, swept_mask
-from racecar.safety import Gate, stopping_distance_m
+from racecar.safety import Gate, gate_footprint, stopping_distance_m
 from synthetic_scans import beam_angles, make_scan, wall, world_scan
 
 STEERING = (-0.2634, 0.3135)
@@ -130,7 +130,7 @@ def test_seed_has_no_latch_and_takes_the_commanded_speed():
 
 def test_a_wall_beside_a_straight_path_does_not_stop_the_footprint_gate():
     # The seed's cones stop here (front under 0.8 m with a wall 0.3 m to the side); a straight
-    # path 0.18 m wide each side never touches it.
+    # path 0.23 m wide each side (0.14 m and best's 0.09 m cushion) never touches it.
     scan = world_scan([wall(0.3, 0.0), wall(0.3, 0.0, left=False), FAR_WALL])
     cmd = gate("best").check(DriveCommand(2.0, 0.0), points_of(scan), None, 0.0)
     assert cmd == DriveCommand(2.0, 0.0)
@@ -177,6 +177,8 @@ def brute_force_swept(x: float, y: float, box: Footprint, steering: float, dista
 
 
 CAR = Footprint(0.25, 0.38, 0.18, 0.27, 0.325)
+# The gate's own box for best (0.09 m cushions): what its property is stated against.
+BEST_BOX = gate_footprint(parse_config({}))
 
 
 @settings(max_examples=150, deadline=None)
@@ -202,16 +204,19 @@ def test_footprint_gate_never_passes_a_point_in_the_swept_footprint(data, speed,
     g = gate("custom", safety={"min_valid_fraction": 0.0})  # best, any coverage
     tele = None if measured is None else telemetry(measured, 0.0)
     cmd = g.check(DriveCommand(speed, steering), points_of(scan), tele, 0.0)
-    v = speed if measured is None else max(speed, measured)
+    # Reachable: fresh telemetry (0 s old) plus 4 m/s^2 over the 0.06 s reaction, never above
+    # the command nor below the measurement; no telemetry: the command.
+    v = speed if measured is None else max(measured, min(speed, measured + 4.0 * 0.06))
+    assert g.last.assumed_speed_mps == pytest.approx(v)
     stop = stopping_distance_m(v, parse_config({}).safety)
     clipped = min(max(steering, STEERING[0]), STEERING[1])
     x, y = ranges * np.cos(angles), ranges * np.sin(angles)
-    inside = any(brute_force_swept(px, py, CAR, clipped, stop, inset=0.003)
+    inside = any(brute_force_swept(px, py, BEST_BOX, clipped, stop, inset=0.003)
                  for px, py in zip(x, y, strict=True))
     if inside:
         assert cmd.speed_mps == 0.0 and cmd.brake
     forward_seen = np.any(np.abs(angles) <= math.pi / 2)
-    outside = not any(brute_force_swept(px, py, CAR, clipped, stop, inset=-0.003)
+    outside = not any(brute_force_swept(px, py, BEST_BOX, clipped, stop, inset=-0.003)
                       for px, py in zip(x, y, strict=True))
     if outside and forward_seen:
         assert cmd.speed_mps == speed
@@ -254,8 +259,8 @@ def test_same_inputs_give_the_same_command(seed, speed, steering, preset):
 # -- the speed in the stopping distance ----------------------------------------------------------
 
 
-def test_best_takes_the_larger_of_commanded_and_fresh_measured_speed():
-    g = gate("best")
+def test_max_measured_takes_the_larger_of_commanded_and_fresh_measured_speed():
+    g = gate("custom", safety={"speed_source": "max_measured"})
     clear = points_of(world_scan([ahead(5.0)]))
     g.check(DriveCommand(1.0, 0.0), clear, telemetry(3.0, 0.0), 0.05)
     assert g.last.assumed_speed_mps == pytest.approx(3.0)
@@ -301,7 +306,7 @@ def test_best_stop_holds_until_the_path_has_been_clear_for_the_release_time():
 
 def test_best_release_needs_the_extra_margin_so_it_never_chatters():
     # The obstacle wanders +-1 cm round the stopping threshold, as lidar noise would move it.
-    threshold = 0.21 + 0.04 + stopping_distance_m(1.0, parse_config({}).safety)
+    threshold = 0.21 + 0.09 + stopping_distance_m(1.0, parse_config({}).safety)
     for preset, most_stops in (("best", 1), ("seed", None)):
         g = gate(preset)
         stops, was_stopped = 0, False
@@ -374,3 +379,70 @@ def test_steering_is_clipped_to_what_the_servo_reaches():
     clear = points_of(world_scan([ahead(8.0)]))
     assert g.check(DriveCommand(0.5, 1.0), clear, None, 0.0).steering_rad == STEERING[1]
     assert g.check(DriveCommand(0.5, -1.0), clear, None, 0.0).steering_rad == STEERING[0]
+
+
+# -- the reachable speed, the capped side cushion, the release beside a close wall ---------------
+
+
+def test_best_assumes_the_speed_an_accelerating_car_can_reach_before_the_brake_acts():
+    g = gate("best")  # reachable: 4 m/s^2 over the telemetry's age and the 0.06 s reaction
+    clear = points_of(world_scan([ahead(5.0)]))
+    # Told 2 m/s, measured 0.5 m/s 10 ms ago: at most 0.5 + 4 x (0.01 + 0.06) when it brakes.
+    g.check(DriveCommand(2.0, 0.0), clear, telemetry(0.5, 0.09), 0.1)
+    assert g.last.assumed_speed_mps == pytest.approx(0.78)
+    assert g.last.stopping_distance_m == pytest.approx(0.06 * 0.78 + 0.78**2 / 10.0)
+    # Never above what it was told (nor the last command let through, 2 m/s) ...
+    g.check(DriveCommand(1.0, 0.0), clear, telemetry(1.9, 0.2), 0.2)
+    assert g.last.assumed_speed_mps == pytest.approx(1.0 + 1.0)  # min(2.0, 2.14)
+    # ... and never below what the VESC measures.
+    g.check(DriveCommand(1.0, 0.0), clear, telemetry(3.0, 0.3), 0.3)
+    assert g.last.assumed_speed_mps == pytest.approx(3.0)
+    # Stale telemetry: as max_measured, the worst of told, let through and last seen.
+    g.check(DriveCommand(1.0, 0.0), clear, telemetry(0.5, 0.3), 1.0)
+    assert g.last.assumed_speed_mps == pytest.approx(1.0)
+
+
+def test_a_held_car_is_judged_for_the_speed_it_is_told_to_resume():
+    # At rest 0.45 m from a wall (bumper 0.21 + cushion 0.09 + 0.15 m): at rest the car could
+    # reach only 0.24 m/s before braking, whose 0.02 m of stopping would let it creep on; told
+    # 2 m/s it needs 0.52 m, so the stop holds.
+    g = gate("best")
+    wall_ahead = points_of(world_scan([ahead(0.45)]))
+    go = DriveCommand(2.0, 0.0)
+    assert g.check(go, wall_ahead, telemetry(2.0, 0.0), 0.0).reason == StopReason.PATH
+    for i in range(1, 40):
+        cmd = g.check(go, wall_ahead, telemetry(0.0, i * 0.025), i * 0.025)
+        assert cmd.reason == StopReason.PATH, i
+    assert g.last.assumed_speed_mps == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("desired,side", [(0.5, 0.09), (0.25, 0.4 * 0.11), (0.14, 0.0)])
+def test_the_side_cushion_never_exceeds_a_fraction_of_the_followed_gap(desired, side):
+    box = gate_footprint(parse_config({"drive": {"desired_distance_m": desired}}))
+    assert box.half_width_m == pytest.approx(0.14 + side)
+    assert box.rear_m == pytest.approx(0.34 + side)
+    assert box.front_m == pytest.approx(0.21 + 0.09)  # the front cushion is not capped
+
+
+def test_best_releases_beside_a_wall_followed_closer_than_cushion_plus_hysteresis():
+    # The convex corner of Table I: the car follows a wall 0.25 m away and ends 0.21 m from it
+    # when an obstacle ahead stops it. When the obstacle is gone the path is clear; widening
+    # the car by the 0.1 m release margin (0.14 + 0.044 + 0.1 = 0.284 m > 0.21 m) held it for
+    # good. The hysteresis is free path along the arc, so it releases after 0.3 s.
+    g = gate("best", drive={"desired_distance_m": 0.25})
+    side_wall = wall(0.21, 0.0)
+    blocked = points_of(world_scan([side_wall, ahead(0.3)]))
+    clear = points_of(world_scan([side_wall, ahead(5.0)]))
+    go = DriveCommand(0.5, 0.0)
+    assert g.check(go, blocked, None, 0.0).reason == StopReason.PATH
+    for i in range(1, 13):  # clear from 0.025 s: held until 0.3 s have passed
+        assert g.check(go, clear, None, i * 0.025).reason == StopReason.PATH, i
+    assert g.check(go, clear, None, 0.325) == go
+    # The hysteresis still holds along the path: an obstacle within 0.1 m of the stopping
+    # threshold keeps a held car held.
+    g = gate("best", drive={"desired_distance_m": 0.25})
+    threshold = 0.21 + 0.09 + stopping_distance_m(0.5, parse_config({}).safety)
+    assert g.check(go, points_of(world_scan([side_wall, ahead(threshold - 0.01)])), None,
+                   0.0).reason == StopReason.PATH
+    near = points_of(world_scan([side_wall, ahead(threshold + 0.05)]))
+    assert all(g.check(go, near, None, i * 0.025).reason == StopReason.PATH for i in range(1, 40))

@@ -10,7 +10,8 @@ import pytest
 
 from racecar.command import StopReason
 from racecar.config import Config, FitMethod, FollowSide, parse_config
-from racecar.geometry import ScanPoints
+from racecar.geometry import ScanPoints, swept_mask
+from racecar.safety import gate_footprint
 from racecar.wall_follower import FollowMode, Pid, WallFollower, fit_line, wall_angle
 from synthetic_scans import beam_angles, cast, make_scan, wall, world_scan
 
@@ -49,12 +50,12 @@ def test_a_wall_at_known_distance_and_angle_is_measured(method, left, distance, 
 
 
 def test_lookahead_predicts_the_distance_ahead_along_the_heading():
-    # A left wall 0.5 m away turning 10 degrees to the left: 0.7 m ahead the car is
-    # 0.5 + 0.7 sin(10 deg) from it, measured perpendicular to the wall.
+    # A left wall 0.5 m away turning 10 degrees to the left: 0.9 m ahead the car is
+    # 0.5 + 0.9 sin(10 deg) from it, measured perpendicular to the wall.
     wf = follower("best")
     est = wf.estimate(points_of(world_scan([wall(0.5, math.radians(10.0))])))
     assert est is not None
-    assert est.ahead_m == pytest.approx(0.5 + 0.7 * math.sin(math.radians(10.0)), abs=1e-5)
+    assert est.ahead_m == pytest.approx(0.5 + 0.9 * math.sin(math.radians(10.0)), abs=1e-5)
 
 
 def test_fit_degenerate_cases_have_defined_outcomes():
@@ -158,13 +159,13 @@ def test_seed_pid_steps_worked_by_hand():
 
 
 def test_best_pid_steps_worked_by_hand():
-    pid = Pid(parse_config({"preset": "best"}).pid, -0.3, 0.3)  # kp 1, ki 0.1, kd 0.03, tau 0.05
+    pid = Pid(parse_config({"preset": "best"}).pid, -1.0, 1.0)  # kp 1.5, ki 0.1, kd 0.03, tau 0.05
     # 1: first sample: no dt yet, so no integral and no derivative.
-    assert pid.update(0.1, 0.6, 10.0) == pytest.approx(0.1)
+    assert pid.update(0.1, 0.6, 10.0) == pytest.approx(0.15)
     # 2: dt 0.05: I = 0.01; rate = (0.7 - 0.6) / 0.05 = 2; filter 0.05 / (0.05 + 0.05) -> D = 1
-    assert pid.update(0.2, 0.7, 10.05) == pytest.approx(0.2 + 0.001 + 0.03)
-    # 3: rate 16, D = 1 + 0.5 x 15 = 8.5: u = 1.0 + 0.006 + 0.255, limited to 0.3
-    assert pid.update(1.0, 1.5, 10.10) == pytest.approx(0.3)
+    assert pid.update(0.2, 0.7, 10.05) == pytest.approx(0.3 + 0.001 + 0.03)
+    # 3: rate 16, D = 1 + 0.5 x 15 = 8.5: u = 1.5 + 0.006 + 0.255, limited to 1.0
+    assert pid.update(1.0, 1.5, 10.10) == pytest.approx(1.0)
     assert pid.derivative == pytest.approx(8.5)
     # 4: a gap over max_dt_s (0.2 s): the derivative restarts and nothing is integrated.
     integral = pid.integral
@@ -231,3 +232,41 @@ def test_best_speed_never_goes_below_the_minimum():
     cmd = follower("best", drive={"speed_mps": 3.0}).step(
         points_of(world_scan([wall(0.5, 0.0), ((0.4, -0.1), (0.4, 0.1))])), 0.0, False)
     assert cmd.speed_mps == 0.3
+
+
+# -- the turn limit ------------------------------------------------------------------------------
+
+
+def turn_scan(corner_y: float | None):
+    """A left wall 2 m away (full lock left) and, if given, one return straight left at
+    `corner_y`: the outside corner of a wall beside the car."""
+    angles = beam_angles()
+    ranges = cast(angles, [wall(2.0, 0.0)])
+    if corner_y is not None:
+        ranges[np.argmin(np.abs(angles - math.pi / 2))] = corner_y
+    return points_of(make_scan(angles, ranges))
+
+
+def test_best_caps_the_turn_so_the_inner_side_clears_a_corner_beside_it():
+    assert follower("best").step(turn_scan(None), 0.0, False).steering_rad == pytest.approx(0.3135)
+    # A point 0.26 m left of the lidar, 0.27 m ahead of the rear axle; the inner side keeps
+    # w = 0.14 + 0.09 (gate's cushion) + 0.02 = 0.25 m: curvature <= 2 (0.26 - w) /
+    # (0.27^2 + 0.26^2 - w^2). The wall 2 m away is farther than the 1.0 m tightest radius left
+    # and bounds nothing.
+    k = 2.0 * 0.01 / (0.27**2 + 0.26**2 - 0.25**2)
+    capped = follower("best").step(turn_scan(0.26), 0.0, False).steering_rad
+    assert capped == pytest.approx(math.atan(0.325 * k), rel=1e-6)
+    # The gate's box, swept a quarter turn at that steering, misses the point; at full lock
+    # the gate would have had to stop the car for it.
+    box = gate_footprint(parse_config({}))
+    corner = (np.array([0.0]), np.array([0.26]))
+    assert not swept_mask(*corner, box, capped, 1.6)[0]
+    assert swept_mask(*corner, box, 0.3135, 1.6)[0]
+    # The seed has no such cap (nor an output limit): it asks for 0.8 x 1.5 m of error.
+    assert follower("seed").step(turn_scan(0.26), 0.0, False).steering_rad > 1.1
+
+
+def test_the_turn_limit_never_forces_a_turn_away():
+    # A point within w but outside the gate's strip (0.24 m: 0.23 < 0.24 < 0.25) forbids
+    # turning toward it, no more.
+    assert follower("best").step(turn_scan(0.24), 0.0, False).steering_rad == 0.0
