@@ -1,4 +1,4 @@
-"""Time one control step (`Pipeline.step`) on a 1081-beam, 270-degree scan.
+"""Time one control step (`Pipeline.step`) on a 270-degree scan of 1081 beams (or others).
 
 The scene is a corridor (left wall 0.5 m away, right wall 1.5 m) with a 5 cm pole ahead-left
 and 1 cm of range noise; each preset wall-follows through 64 different scans, each carrying
@@ -9,7 +9,12 @@ several rounds and the round with the lowest median is kept (as `timeit` keeps i
 other work on this 2-core machine shows up less. Prints the median and 99th percentile per
 preset and scene, then one JSON line for scripts.
 
-Run: .venv/bin/python benchmarks/control_step.py [--steps N] [--rounds N]
+`--beams 683,1081,1440,4320` repeats it at other beam counts over the same 270 degrees (the
+URG-04LX's 683 and a 0.0625-degree 4320 included), to show how the cost grows with the beams;
+the JSON's `results` keys are then `preset/scene/beams`.
+
+Run: .venv/bin/python benchmarks/control_step.py [--steps N] [--rounds N] [--beams N,N]
+     [--presets seed,best]
 """
 
 from __future__ import annotations
@@ -48,13 +53,13 @@ def corridor_ranges(angles: np.ndarray, ahead_m: float) -> np.ndarray:
     return np.minimum.reduce(hits)
 
 
-def make_scans(count: int, ahead_m: float) -> list[Scan]:
+def make_scans(count: int, ahead_m: float, beams: int = BEAMS) -> list[Scan]:
     rng = np.random.default_rng(0)
-    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, BEAMS)
+    angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, beams)
     clean = corridor_ranges(angles, ahead_m)
     scans = []
     for i in range(count):
-        ranges = (clean + rng.normal(0.0, 0.01, BEAMS)).astype(np.float32)
+        ranges = (clean + rng.normal(0.0, 0.01, beams)).astype(np.float32)
         valid = np.isfinite(ranges) & (ranges < 30.0)
         scans.append(Scan(ranges, angles.copy(), valid, i * SCAN_PERIOD_S, i * SCAN_PERIOD_S, i))
     return scans
@@ -80,19 +85,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10000, help="timed steps per round")
     parser.add_argument("--rounds", type=int, default=3, help="rounds per case; best kept")
+    parser.add_argument("--beams", default=str(BEAMS), help="comma-separated beam counts")
+    parser.add_argument("--presets", default="seed,best", help="comma-separated presets")
     args = parser.parse_args()
+    beam_counts = [int(b) for b in args.beams.split(",")]
+    presets = args.presets.split(",")
     results = {}
-    for scene, ahead_m in SCENES.items():
-        scans = make_scans(64, ahead_m)
-        for preset in ("seed", "best"):
-            r = min((time_preset(preset, scans, args.steps) for _ in range(args.rounds)),
-                    key=lambda round_: round_["median_us"])
-            results[f"{preset}/{scene}"] = r
-            print(f"{preset:4s} {scene:9s}: median {r['median_us']:6.1f} us, p99 "
-                  f"{r['p99_us']:6.1f} us (best of {args.rounds} x {args.steps} steps; "
-                  f"last verdict: {r['reason']})")
-    print(json.dumps({"benchmark": "control_step", "beams": BEAMS, "steps": args.steps,
-                      "rounds": args.rounds,
+    for beams in beam_counts:
+        for scene, ahead_m in SCENES.items():
+            scans = make_scans(64, ahead_m, beams)
+            for preset in presets:
+                r = min((time_preset(preset, scans, args.steps) for _ in range(args.rounds)),
+                        key=lambda round_: round_["median_us"])
+                key = f"{preset}/{scene}" if beam_counts == [BEAMS] else f"{preset}/{scene}/{beams}"
+                results[key] = r
+                print(f"{beams:5d} beams {preset:4s} {scene:9s}: median {r['median_us']:7.1f} us, "
+                      f"p99 {r['p99_us']:7.1f} us (best of {args.rounds} x {args.steps} steps; "
+                      f"last verdict: {r['reason']})")
+    print(json.dumps({"benchmark": "control_step", "beams": beam_counts if len(beam_counts) > 1
+                      else beam_counts[0], "steps": args.steps, "rounds": args.rounds,
                       "cpus": os.cpu_count(), "python": platform.python_version(),
                       "numpy": np.__version__, "results": results}))
 

@@ -22,22 +22,21 @@ from drivers.scip import NEED_DATA, ScanBlock, ScanConverter, ScipParser
 from drivers.scip_encode import encode_scan
 
 
-def main() -> None:
-    parser_args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser_args.add_argument("--frames", type=int, default=20000)
-    parser_args.add_argument("--warmup", type=int, default=500)
-    args = parser_args.parse_args()
-
+def make_frame() -> tuple[bytes, np.ndarray]:
+    """One UST-10LX MD frame (1081 steps, a few error codes) and the distances it carries."""
     params = MODELS["UST-10LX"]
     rng = np.random.default_rng(0)
     mm = rng.integers(20, 30000, params.step_count)
     mm[::50] = 1  # a few error codes, as a real room has
-    frame = encode_scan("MD0000108001000", 123456, mm)
-    parser = ScipParser()
-    converter = ScanConverter(params, 0, 1080, 1)
+    return encode_scan("MD0000108001000", 123456, mm), mm
 
-    samples = np.empty(args.frames, dtype=np.float64)
-    for i in range(args.warmup + args.frames):
+
+def time_ours(frame: bytes, frames: int, warmup: int) -> np.ndarray:
+    """Seconds per frame for feed + next_event + to_scan, with a long-lived parser."""
+    parser = ScipParser()
+    converter = ScanConverter(MODELS["UST-10LX"], 0, 1080, 1)
+    samples = np.empty(frames, dtype=np.float64)
+    for i in range(warmup + frames):
         start = time.perf_counter()
         parser.feed(frame)
         block = parser.next_event()
@@ -45,9 +44,22 @@ def main() -> None:
         scan = converter.to_scan(block, start, i)
         assert parser.next_event() is NEED_DATA
         elapsed = time.perf_counter() - start
-        if i >= args.warmup:
-            samples[i - args.warmup] = elapsed
+        if i >= warmup:
+            samples[i - warmup] = elapsed
+    _, mm = make_frame()
     assert np.array_equal(scan.valid, mm >= 20)
+    return samples
+
+
+def main() -> None:
+    parser_args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser_args.add_argument("--frames", type=int, default=20000)
+    parser_args.add_argument("--warmup", type=int, default=500)
+    args = parser_args.parse_args()
+
+    params = MODELS["UST-10LX"]
+    frame, _ = make_frame()
+    samples = time_ours(frame, args.frames, args.warmup)
 
     median_us = float(np.median(samples)) * 1e6
     p99_us = float(np.percentile(samples, 99)) * 1e6

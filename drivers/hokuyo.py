@@ -65,6 +65,7 @@ STALL_PERIODS = 3.0  # scans missed in a row before the link counts as stalled
 _CLOSE_TIMEOUT_S = 1.0  # how long close() waits for the transport to report it is closed
 _STREAM_COMMAND = "MD"  # 3-character distances, no intensity: what the car needs
 _TM_MODE_STATUS = "0E"  # QT's answer while the sensor is in TM (time-adjust) mode
+_READ_SIZE = 65536  # bytes taken per read: more than any reply (MAX_REPLY_BYTES bounds those)
 
 
 class LinkState(enum.Enum):
@@ -149,6 +150,10 @@ class _Link(asyncio.Protocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
         self._transport = transport
+        # serial_asyncio_fast reads at most 1 KiB per wake-up, so a 3.4 KB UST-10LX scan took
+        # four reads (four selects, four data_received); take whatever has arrived at once.
+        if isinstance(getattr(transport, "_max_read_size", None), int):
+            transport._max_read_size = _READ_SIZE  # type: ignore[attr-defined]
         self._made.set_result(None)
 
     def data_received(self, data: bytes) -> None:

@@ -35,6 +35,7 @@ exception escaping `feed()` or `next_event()` is a bug.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import re
 from collections import deque
@@ -77,6 +78,7 @@ _INFO_COMMANDS = frozenset({"VV", "PP", "II"})
 _VALUE_CHARS = {"MD": 3, "GD": 3, "ME": 3, "GE": 3, "MS": 2, "GS": 2}
 _WITH_INTENSITY = frozenset({"ME", "GE"})
 _WEIGHTS = {w: (1 << (6 * np.arange(w - 1, -1, -1))).astype(np.uint32) for w in (2, 3, 4)}
+_DIGIT_OFFSET = {w: np.uint32(0x30 * int(weights.sum())) for w, weights in _WEIGHTS.items()}
 
 
 def checksum(data: bytes) -> int:
@@ -97,12 +99,19 @@ def decode_number(text: bytes) -> int:
 
 def decode_values(data: bytes, width: int) -> np.ndarray:
     """Decode a run of `width`-character numbers in one vectorised step, as uint32."""
-    if len(data) % width:
-        raise FramingError(f"{len(data)} data characters do not split into {width}-char values")
-    digits = np.frombuffer(data, dtype=np.uint8) - np.uint8(0x30)  # wraps below 0x30 -> >= 64
-    if digits.size and int(digits.max()) >= 64:
+    return _decode_digits(np.frombuffer(data, dtype=np.uint8), width)
+
+
+def _decode_digits(chars: np.ndarray, width: int) -> np.ndarray:
+    """`decode_values` on the characters as a uint8 array."""
+    if chars.size % width:
+        raise FramingError(f"{chars.size} data characters do not split into {width}-char values")
+    if chars.size and not (0x30 <= int(chars.min()) and int(chars.max()) <= 0x6F):
         raise FramingError("data holds a byte outside the SCIP digit range 0x30..0x6f")
-    return digits.reshape(-1, width).astype(np.uint32) @ _WEIGHTS[width]
+    # sum((c - 0x30) * w) = sum(c * w) - 0x30 * sum(w): one subtraction on the values, none
+    # on the characters (no wrap: every character is at least 0x30).
+    weights = _WEIGHTS[width]
+    return chars.reshape(-1, width).astype(np.uint32) @ weights - _DIGIT_OFFSET[width]
 
 
 # --- events ----------------------------------------------------------------------------------
@@ -200,6 +209,7 @@ class LineBuffer:
         self._buf = bytearray()
         self._cap = cap
         self._searched = 0  # bytes already known to hold no line end: never rescan them
+        self._block_searched = 0  # the same for `next_lines`: no CR and no empty line before it
         self._skip_lf = False
         self.overflowed = False
 
@@ -210,7 +220,7 @@ class LineBuffer:
         self._buf += data
         if len(self._buf) > self._cap and not _LINE_END_RE.search(self._buf, self._searched):
             self._buf.clear()
-            self._searched = 0
+            self._searched = self._block_searched = 0
             self.overflowed = True
 
     def next_line(self) -> bytes | None:
@@ -219,6 +229,7 @@ class LineBuffer:
             self._skip_lf = False
             if self._buf[0] == 0x0A:
                 del self._buf[:1]
+                self._block_searched = 0
         found = _LINE_END_RE.search(self._buf, self._searched)
         if found is None:
             self._searched = len(self._buf)
@@ -227,12 +238,44 @@ class LineBuffer:
         line = bytes(self._buf[:end])
         self._skip_lf = self._buf[end] == 0x0D
         del self._buf[: end + 1]
-        self._searched = 0
+        self._searched = self._block_searched = 0
         return line
+
+    def next_lines(self) -> list[bytes] | None:
+        """A whole reply in one step, for LF-only input: the lines before the first empty line.
+
+        The fast path of `ScipParser`, equivalent to calling `next_line` up to the empty line
+        that ends a reply. It takes nothing and returns None unless the buffer holds no CR, no
+        CR LF is pending, and an empty line ends a reply of at most `cap` bytes; empty lines
+        before the reply are dropped (they end nothing). One search and one split per reply
+        instead of a search and a slice per line.
+        """
+        buf = self._buf
+        # Bytes before `_block_searched` hold no CR and no empty line: never rescan them.
+        if self._skip_lf or buf.find(b"\r", self._block_searched) >= 0:
+            return None
+        start = 0
+        while start < len(buf) and buf[start] == 0x0A:
+            start += 1
+        end = buf.find(b"\n\n", max(start, self._block_searched - 1))
+        if end < 0:
+            self._block_searched = len(buf)
+            return None
+        if end + 1 - start > self._cap:
+            return None
+        lines = bytes(buf[start:end]).split(b"\n")
+        del buf[: end + 2]
+        self._searched = self._block_searched = 0
+        return lines
+
+    def waiting_for_reply_end(self) -> bool:
+        """Whether `next_lines` may succeed once more bytes come (LF-only, under `cap`)."""
+        return (not self._skip_lf and len(self._buf) <= self._cap
+                and self._buf.find(b"\r", self._block_searched) < 0)
 
     def clear(self) -> None:
         self._buf.clear()
-        self._searched = 0
+        self._searched = self._block_searched = 0
         self._skip_lf = False
 
 
@@ -273,6 +316,13 @@ class ScipParser:
                 self._drop_reply()
                 self._fail(BufferOverflowError(f"over {self._cap} bytes without a line end"))
                 continue
+            if not self._reply:  # between replies: take a whole LF-only reply at once
+                lines = self._lines.next_lines()
+                if lines is not None:
+                    self._parse(lines)
+                    continue
+                if self._lines.waiting_for_reply_end():
+                    return NEED_DATA
             line = self._lines.next_line()
             if line is None:
                 return NEED_DATA
@@ -344,6 +394,43 @@ def _strip_sum(line: bytes) -> bytes:
     return line[:-1]
 
 
+def _data_digits(lines: list[bytes]) -> np.ndarray:
+    """The data lines' characters without their sums, as uint8, every sum checked at once.
+
+    The same as joining `_strip_sum(line)` for each line, whose error it raises for the first
+    bad line, with one vectorised check instead of a Python call per line.
+    """
+    if not lines:
+        return np.empty(0, dtype=np.uint8)
+    layout = _line_layout(tuple(map(len, lines)))
+    if layout is not None:
+        starts, sum_at, keep = layout
+        chars = np.frombuffer(b"".join(lines), dtype=np.uint8)
+        sums = chars[sum_at]
+        # Each line's total less its sum character; uint8 wraps, which keeps the low 6 bits.
+        if ((((np.add.reduceat(chars, starts) - sums) & 0x3F) + 0x30) == sums).all():
+            return chars[keep]
+    for line in lines:  # some line is bad: raise what the line-by-line check says about it
+        _strip_sum(line)
+    raise AssertionError("unreachable: a data line failed the vectorised sum only")
+
+
+@functools.lru_cache(maxsize=16)
+def _line_layout(lengths: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """For data lines of these lengths, joined: where each starts, where its sum character
+    is, and a mask of the data characters. None if a line is too short to carry a sum.
+    A stream repeats one layout, so this is computed once per stream."""
+    if min(lengths) < 2:
+        return None
+    ends = np.cumsum(lengths)
+    keep = np.ones(int(ends[-1]), dtype=bool)
+    keep[ends - 1] = False
+    layout = (ends - np.asarray(lengths), ends - 1, keep)
+    for array in layout:
+        array.flags.writeable = False  # shared by every scan of the stream
+    return layout
+
+
 def _info_item(line: bytes) -> tuple[str, str]:
     # The sum excludes the ';' (n-2); urg_c also accepts it included (n-1), so do we.
     if (len(line) < 3 or line[-2] != 0x3B
@@ -396,9 +483,8 @@ def _parse_data_reply(echo: str, status: str, payload: list[bytes]) -> Event:
     stamp = _strip_sum(payload[0])
     if len(stamp) != 4:
         raise FramingError(f"timestamp {stamp!r} is not 4 characters")
-    data = b"".join([_strip_sum(line) for line in payload[1:]])
     width = _VALUE_CHARS[command]
-    values = decode_values(data, width)
+    values = _decode_digits(_data_digits(payload[1:]), width)
     per_step = 2 if command in _WITH_INTENSITY else 1
     expected = math.ceil((end - start + 1) / max(cluster, 1))
     if values.size != expected * per_step:

@@ -160,16 +160,19 @@ class _VescProtocol(asyncio.Protocol):
         if not self.lost.done():
             self.lost.set_result(error)
 
-    def send(self, message: Command) -> None:
+    def send(self, *messages: Command) -> None:
         transport = self._transport
         if transport is None or transport.is_closing():
-            raise DeviceLostError(f"VESC port {self.url} is not connected; {message} not sent")
+            raise DeviceLostError(f"VESC port {self.url} is not connected; "
+                                  f"{', '.join(map(str, messages))} not sent")
         # Before FW_VERSION only FwVersionRequest goes out; ids below 10 are the same everywhere.
         firmware = self.firmware.version if self.firmware is not None else FIRST_MODERN_FIRMWARE
-        data = encode(message, firmware)
+        frames = [encode(message, firmware) for message in messages]
         if _LOGGER.isEnabledFor(logging.DEBUG):
-            _LOGGER.debug("%s: write %s %s", self.url, message, data.hex(" "))
-        transport.write(data)
+            for message, data in zip(messages, frames):
+                _LOGGER.debug("%s: write %s %s", self.url, message, data.hex(" "))
+        # One write for all of them: one system call, and the frames arrive back to back.
+        transport.write(frames[0] if len(frames) == 1 else b"".join(frames))
 
     async def request(self, message: Command, reply: type, timeout_s: float) -> _Received:
         """Send `message` and wait for the next reply of type `reply`."""
@@ -348,15 +351,16 @@ class VescLink:
     def stats(self) -> LinkStats:
         return self._counters.snapshot(self._decoder)
 
-    def send(self, message: Command) -> None:
-        """Write one command, once, with the connected firmware's ids.
+    def send(self, *messages: Command) -> None:
+        """Write commands, each once, in order and in one write, with the connected firmware's ids.
 
         Raises:
             DeviceLostError: not connected (CONNECTING or LOST); nothing was written.
         """
         if self._protocol is None:
-            raise DeviceLostError(f"VESC link {self.url} is {self._state.value}; {message} not sent")
-        self._protocol.send(message)
+            raise DeviceLostError(f"VESC link {self.url} is {self._state.value}; "
+                                  f"{', '.join(map(str, messages))} not sent")
+        self._protocol.send(*messages)
 
     async def run(self) -> None:
         """Connect, poll and reconnect forever; returns only by cancellation."""

@@ -72,6 +72,8 @@ class Daemon:
         self._shown = ("", "")  # (health line, gate line) last logged
         self._status = _StatusWindow()
         self._next_watchdog_s = 0.0
+        # systemd sets the watchdog once, in the environment: read it once, not every tick.
+        self._watchdog_s = self._notify.watchdog_interval_s()
         self._next_status_s = 0.0
 
     # --- life cycle ------------------------------------------------------------------------
@@ -261,7 +263,7 @@ class Daemon:
             else:
                 self._motor.stop(verdict.reason, now)
         self._log_state()
-        interval = self._notify.watchdog_interval_s()
+        interval = self._watchdog_s
         if interval is not None and now >= self._next_watchdog_s:
             self._notify.watchdog()
             self._next_watchdog_s = now + interval

@@ -91,8 +91,7 @@ class MotorOutput:
     def _send_setpoint(self, setpoint: Setpoint, now_s: float) -> None:
         self.last_write_s = now_s
         try:
-            for message in _messages(setpoint):
-                self._link.send(message)
+            self._link.send(*_messages(setpoint))  # both frames in one write
         except DeviceLostError:
             # Nothing to brake with: the VESC's own timeout is the last line now.
             self.failed_writes += 1

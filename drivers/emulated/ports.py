@@ -17,6 +17,7 @@ import asyncio
 import errno
 import os
 import tempfile
+import time
 import tty
 from collections.abc import Callable
 
@@ -30,12 +31,14 @@ class _PtyTransport(asyncio.Transport):
     """The master end of a pty as an asyncio transport (non-blocking writes, buffered)."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, fd: int, protocol: asyncio.Protocol,
-                 on_close: Callable[[], None]) -> None:
+                 on_close: Callable[[], None],
+                 on_flushed: Callable[[float], None] | None = None) -> None:
         super().__init__()
         self._loop = loop
         self._fd = fd
         self._protocol = protocol
         self._on_close = on_close
+        self._on_flushed = on_flushed
         self._out = bytearray()
         self.dropped_bytes = 0
         self._closing = False
@@ -57,6 +60,7 @@ class _PtyTransport(asyncio.Transport):
         if self._closing or not data:
             return
         if not self._out:
+            before_s = time.monotonic() if self._on_flushed is not None else 0.0
             try:
                 sent = os.write(self._fd, data)
             except BlockingIOError:
@@ -66,6 +70,8 @@ class _PtyTransport(asyncio.Transport):
                 return
             data = memoryview(data)[sent:]
             if not data:
+                if self._on_flushed is not None:
+                    self._on_flushed(before_s)
                 return
             self._loop.add_writer(self._fd, self._write_ready)
         if len(self._out) + len(data) > _MAX_UNSENT:
@@ -74,6 +80,7 @@ class _PtyTransport(asyncio.Transport):
         self._out += data
 
     def _write_ready(self) -> None:
+        before_s = time.monotonic() if self._on_flushed is not None else 0.0
         try:
             sent = os.write(self._fd, self._out)
         except BlockingIOError:
@@ -84,6 +91,8 @@ class _PtyTransport(asyncio.Transport):
         del self._out[:sent]
         if not self._out:
             self._loop.remove_writer(self._fd)
+            if self._on_flushed is not None:
+                self._on_flushed(before_s)
 
     def get_write_buffer_size(self) -> int:
         return len(self._out)
@@ -116,11 +125,19 @@ class PtyPort:
         protocol: the device; `connection_made` is called on every plug-in.
         link_dir: folder for the stable symlink; a private temporary folder by default.
         name: the symlink's name.
+        on_flushed: a benchmark's hook, called after the write that handed the last unsent
+            byte to the pty (for a device that writes whole frames: a frame's last byte), with
+            the `time.monotonic()` taken just before that write. Before, not after: the reader
+            may run as soon as the bytes are in, and if it preempts this process a later stamp
+            would make its response look quicker than it was; this one overstates by the write's
+            own duration (microseconds). Set it here or as an attribute before `plug()`; None
+            (the default) costs nothing.
     """
 
     def __init__(self, protocol: asyncio.Protocol, *, link_dir: str | None = None,
-                 name: str = "device") -> None:
+                 name: str = "device", on_flushed: Callable[[float], None] | None = None) -> None:
         self._protocol = protocol
+        self.on_flushed = on_flushed
         self._own_dir = link_dir is None
         self._dir = link_dir or tempfile.mkdtemp(prefix="racecar-pty-")
         self.path = os.path.join(self._dir, name)
@@ -146,7 +163,8 @@ class PtyPort:
         os.symlink(os.ttyname(slave), tmp)
         os.replace(tmp, self.path)
         loop = asyncio.get_running_loop()
-        self._transport = _PtyTransport(loop, master, self._protocol, self._unplugged)
+        self._transport = _PtyTransport(loop, master, self._protocol, self._unplugged,
+                                        self.on_flushed)
         self._protocol.connection_made(self._transport)
         return self.path
 

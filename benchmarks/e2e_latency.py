@@ -1,0 +1,317 @@
+"""End to end through real serial ports, and what the daemon costs meanwhile (issue 6, #1 and #2).
+
+The real daemon (`racecar run`, a subprocess) drives the emulated Hokuyo (UST-10LX, 1081 steps,
+MD at 40 Hz) and the emulated VESC, each behind a pseudo-terminal, exactly as on the bench
+(tests/bench.py). Measured, per scan: from the moment the emulator's write hands the scan's last
+byte to the pty (`PtyPort(on_flushed=...)`, stamped just before that `os.write`, so a
+preemption by the woken daemon cannot shorten the figure) to the moment the emulated VESC's read
+returns the first frame of the command computed from that scan (the motor frame, which the
+daemon writes together with the servo frame; `EmulatedVesc.history` stamps it with
+`time.monotonic()` as the read returns). Both ends live in this process, on one monotonic
+clock; both stamps err on the long side. The daemon's own status lines (read done -> command
+written) are printed beside it, which tells the daemon's share from the ptys' and wake-ups'.
+While it runs, this process's garbage collector is off (the emulators keep every command).
+
+Tagging. Every scan shows a left wall at one of K = 8 distances (0.55 .. 0.90 m, a fixed,
+non-monotone cycle), a right wall at 1.5 m and a wall 8 m ahead. The daemon runs a pure
+P wall follower (preset custom: ki = kd = 0, no speed adaptation) in a temporary config, so the
+steering, and with it the servo position on the wire, is a function of the scan alone: each
+distance gives its own servo value, 18 thousandths apart. The benchmark learns the servo value
+of each class from the run itself (majority over all commands) instead of predicting it, so a
+retuned controller does not break the matching; it refuses to report if two classes share a
+value. A command is then the response to the newest scan of its class written before it; one
+matched to an already answered scan is a keep-alive (counted, not timed). A scan after the
+warm-up with no response is skipped. A mistake would need a latency over K scan periods
+(200 ms), which the figures would show. Scans the daemon answers with a brake because the
+emulator itself was late (a gap over the supervisor's 75 ms, this process starved of CPU) are
+counted apart from the skipped ones, with the emulator's late scans and worst gap.
+
+Cost: the child's utime + stime from /proc/PID/stat over the measured window (CPU time per scan
+and share of one core), and VmHWM from /proc/PID/status (peak resident memory) at the end.
+
+    .venv/bin/python benchmarks/e2e_latency.py [--scans 2000]
+
+Prints the figures, then one JSON line. A script, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import gc
+import json
+import os
+import platform
+import re
+import signal
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from drivers.emulated.hokuyo import EmulatedHokuyo
+from drivers.emulated.ports import PtyPort
+from drivers.emulated.vesc import EmulatedVesc
+from drivers.hokuyo_models import MODELS
+from drivers.vesc import SetCurrentBrake, SetDuty, SetRpm, SetServoPos
+
+REPO = Path(__file__).resolve().parent.parent
+MODEL = "UST-10LX"
+DISTANCES_M = (0.55, 0.75, 0.60, 0.85, 0.65, 0.90, 0.70, 0.80)  # the tag of scan i: i % 8
+WARMUP_SCANS = 80  # start-up, arming (10 healthy scans) and settling: not counted
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def scene_ranges(left_m: float) -> np.ndarray:
+    params = MODELS[MODEL]
+    angles = np.asarray(params.step_angle_rad(np.arange(params.first_step, params.last_step + 1)))
+    c, s = np.cos(angles), np.sin(angles)
+    ranges = np.full(angles.shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in (left_m / s, -1.5 / s, 8.0 / c):
+            ranges = np.where(t > 0, np.minimum(ranges, t), ranges)
+    return ranges
+
+
+CONFIG = """\
+preset = "custom"
+[lidar]
+port = "{lidar}"
+reopen_backoff_max_s = 0.2
+[vesc]
+port = "{vesc}"
+reopen_backoff_max_s = 0.2
+[drive]
+mode = "wall_follow"
+side = "left"
+speed_mps = 1.0
+desired_distance_m = 0.5
+[pid]
+kp = 0.3
+ki = 0.0
+kd = 0.0
+derivative_filter_s = 0.0
+[speed]
+adaptive = false
+"""
+
+
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
+
+
+def peak_rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+class Tagged:
+    """The emulator's range source: scan i shows the left wall at DISTANCES_M[i % K]."""
+
+    def __init__(self) -> None:
+        self.frames = [scene_ranges(d) for d in DISTANCES_M]
+        self.calls = 0
+
+    def __call__(self, _sensor_time_s: float) -> np.ndarray:
+        ranges = self.frames[self.calls % len(self.frames)]
+        self.calls += 1
+        return ranges
+
+
+async def run(scans: int, workdir: Path, extra_env: dict[str, str],
+              py_spy: str | None = None, dump: str | None = None,
+              cprofile: str | None = None) -> dict[str, object]:
+    source = Tagged()
+    hokuyo = EmulatedHokuyo(MODEL, source=source)
+    vesc = EmulatedVesc(history_len=20 * (scans + WARMUP_SCANS) + 1000)
+    sent_s: list[float] = []  # sent_s[i]: when scan i's last byte was written
+
+    def flushed(t: float) -> None:
+        while len(sent_s) < hokuyo.counters.scans:
+            sent_s.append(t)
+
+    lidar = PtyPort(hokuyo, link_dir=str(workdir), name="hokuyo", on_flushed=flushed)
+    vport = PtyPort(vesc, link_dir=str(workdir), name="vesc")
+    lidar.plug()
+    vport.plug()
+    config = workdir / "config.toml"
+    config.write_text(CONFIG.format(lidar=lidar.path, vesc=vport.path))
+    log = open(workdir / "daemon.log", "wb")
+    profile = ["-m", "cProfile", "-o", cprofile] if cprofile else []  # deterministic, slower
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, *profile, "-m", "racecar", "run", "--config", str(config),
+        stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log,
+        env=dict(os.environ, PYTHONUNBUFFERED="1", **extra_env), cwd=str(REPO))
+    spy = None
+    if py_spy:  # profile the daemon (py-spy from the venv; the cost figures then include it)
+        spy = await asyncio.create_subprocess_exec(
+            str(Path(sys.executable).parent / "py-spy"), "record", "--pid", str(proc.pid),
+            "--rate", "1000", "--format", "raw", "--output", py_spy,
+            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+    total = scans + WARMUP_SCANS
+    cpu0 = wall0 = None
+    # The emulators keep every command they hear (hundreds of thousands of objects by the
+    # end): the collector's full passes over them would stall this process's loop, and so the
+    # emulated lidar, by tens of ms. The instrument must not stall: no collection while it runs.
+    gc.freeze()
+    gc.disable()
+    deadline = time.monotonic() + total * 0.025 + 30.0
+    try:
+        while hokuyo.counters.scans < total:
+            if proc.returncode is not None:
+                raise RuntimeError(f"daemon exited {proc.returncode}: "
+                                   + (workdir / "daemon.log").read_text()[-2000:])
+            if time.monotonic() > deadline:
+                raise RuntimeError("timed out: " + (workdir / "daemon.log").read_text()[-2000:])
+            if cpu0 is None and hokuyo.counters.scans >= WARMUP_SCANS:
+                cpu0, wall0, scans0 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.1)  # the last scan's command
+        cpu1, wall1, scans1 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
+        rss = peak_rss_mb(proc.pid)
+    finally:
+        if spy is not None and spy.returncode is None:
+            spy.send_signal(signal.SIGINT)
+            await spy.wait()
+        if proc.returncode is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                await asyncio.wait_for(proc.wait(), 5)
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+        gc.enable()
+        log.close()
+        lidar.close()
+        vport.close()
+    assert cpu0 is not None and wall0 is not None
+
+    # Command = (first frame's read time, servo position); the motor frame comes first.
+    commands: list[tuple[float, float]] = []
+    motor_s: float | None = None
+    for t, command in vesc.history:
+        if isinstance(command, (SetDuty, SetRpm, SetCurrentBrake)):
+            motor_s = t
+        elif isinstance(command, SetServoPos) and motor_s is not None:
+            commands.append((motor_s, round(command.pos, 3)))
+            motor_s = None
+    sent = np.asarray(sent_s)
+    tags = np.arange(sent.size) % len(DISTANCES_M)
+
+    def newest_before(t: float) -> int:
+        return int(np.searchsorted(sent, t, side="right")) - 1
+
+    votes: dict[float, Counter[int]] = {}
+    for t, servo in commands:
+        i = newest_before(t)
+        if i >= WARMUP_SCANS:
+            votes.setdefault(servo, Counter())[int(tags[i])] += 1
+    servo_class = {servo: c.most_common(1)[0][0] for servo, c in votes.items()
+                   if c.most_common(1)[0][1] >= 3}
+    if sorted(Counter(servo_class.values()).values(), reverse=True)[:1] != [1] or \
+            len(servo_class) != len(DISTANCES_M):
+        raise RuntimeError(f"scans are not told apart by their command: {votes}")
+    answered: dict[int, float] = {}
+    keepalives = unmatched = 0
+    for t, servo in commands:
+        klass = servo_class.get(servo)
+        i = newest_before(t)
+        if klass is None or i < 0:
+            unmatched += i >= WARMUP_SCANS  # before that: arming, brakes, no tag yet
+            continue
+        while i >= 0 and tags[i] != klass:
+            i -= 1
+        if i < WARMUP_SCANS:
+            continue
+        if i in answered:
+            keepalives += 1
+            continue
+        answered[i] = t - sent[i]
+    measured = range(WARMUP_SCANS, min(sent.size, total))
+    latencies = np.array([answered[i] for i in measured if i in answered]) * 1e3
+    # A scan that came over 3 periods (75 ms) after the one before it is stale to the daemon's
+    # supervisor, which brakes and re-arms after 10 healthy scans: the scans of that window are
+    # answered by a brake, by design. Such gaps are the emulator's (this process starved of
+    # CPU), so those scans are counted apart, as "held", not as skipped.
+    gaps = np.diff(sent, prepend=sent[0]) if sent.size else sent
+    held_until = -1
+    held = skipped = 0
+    for i in measured:
+        if gaps[i] > 3 * 0.025:
+            held_until = i + 12
+        if i not in answered:
+            if i <= held_until:
+                held += 1
+            else:
+                skipped += 1
+    # The daemon's own view (its status line, once a second): from the read that completed a
+    # scan to the command written, so the rest of the e2e figure is the ptys and the wake-ups.
+    status = re.findall(r"latency median ([0-9.]+) ms, max ([0-9.]+) ms",
+                        (workdir / "daemon.log").read_text())
+    if dump:
+        Path(dump).write_text(json.dumps({"sent_s": sent.tolist(), "history": [
+            (t, type(c).__name__, str(c)) for t, c in vesc.history], "latency_s": {
+            str(i): answered[i] for i in measured if i in answered}}))
+    cpu = cpu1 - cpu0
+    window_scans = scans1 - scans0
+    return {
+        "scans": len(measured), "answered": int(latencies.size), "skipped": skipped,
+        "held_after_emulator_stall": held,
+        "emulator_late_scans": int((gaps[WARMUP_SCANS:] > 1.5 * 0.025).sum()),
+        "emulator_worst_gap_ms": float(gaps[WARMUP_SCANS:].max() * 1e3),
+        "keepalives": keepalives, "unmatched_commands": unmatched,
+        "p50_ms": float(np.percentile(latencies, 50)), "p99_ms": float(np.percentile(latencies, 99)),
+        "p999_ms": float(np.percentile(latencies, 99.9)), "max_ms": float(latencies.max()),
+        "mean_ms": float(latencies.mean()),
+        "cpu_ms_per_scan": cpu * 1e3 / window_scans, "core_share": cpu / (wall1 - wall0),
+        "peak_rss_mb": rss, "window_s": wall1 - wall0,
+        "daemon_median_ms": float(np.median([float(m) for m, _ in status])) if status else None,
+        "daemon_max_ms": max(float(x) for _, x in status) if status else None,
+        "load_avg": os.getloadavg()[0],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scans", type=int, default=2000, help="measured scans (after warm-up)")
+    parser.add_argument("--keep", action="store_true", help="keep the work folder (daemon log)")
+    parser.add_argument("--py-spy", metavar="FILE", help="record a py-spy profile (raw) of the daemon")
+    parser.add_argument("--cprofile", metavar="FILE", help="run the daemon under cProfile")
+    parser.add_argument("--dump", metavar="FILE", help="write every scan's send time and latency (JSON)")
+    args = parser.parse_args()
+    workdir = Path(tempfile.mkdtemp(prefix="racecar-e2e-"))
+    r = asyncio.run(run(args.scans, workdir, {}, args.py_spy, args.dump, args.cprofile))
+    print(f"e2e, {MODEL} 1081 steps at 40 Hz through ptys, {r['scans']} scans after "
+          f"{WARMUP_SCANS} warm-up")
+    print(f"  last scan byte -> first command byte: p50 {r['p50_ms']:.3f} ms, "
+          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, max {r['max_ms']:.3f} ms")
+    print(f"  skipped {r['skipped']} of {r['scans']} scans; {r['keepalives']} keep-alives, "
+          f"{r['unmatched_commands']} unmatched commands")
+    print(f"  the emulator (this process) sent {r['emulator_late_scans']} scans over 1.5 periods "
+          f"late (worst gap {r['emulator_worst_gap_ms']:.1f} ms); {r['held_after_emulator_stall']} "
+          f"scans were answered by the supervisor's brake after a gap over 75 ms")
+    print(f"  daemon: {r['cpu_ms_per_scan']:.3f} ms CPU per scan, {r['core_share']:.1%} of one "
+          f"core at 40 Hz, peak RSS {r['peak_rss_mb']:.1f} MB")
+    if r["daemon_median_ms"] is not None:
+        print(f"  the daemon's own status lines (read done -> command written): median of the "
+              f"per-second medians {r['daemon_median_ms']:.2f} ms, worst max {r['daemon_max_ms']:.2f} ms")
+    print(f"  load average (1 min) at the end: {r['load_avg']:.2f} on {os.cpu_count()} CPUs")
+    if args.keep:
+        print(f"  log: {workdir / 'daemon.log'}")
+    else:
+        for p in workdir.iterdir():
+            p.unlink()
+        workdir.rmdir()
+    print(json.dumps({"benchmark": "e2e_latency", **{k: round(v, 4) if isinstance(v, float) else v
+                                                      for k, v in r.items()},
+                      "cpus": os.cpu_count(), "python": platform.python_version()}))
+
+
+if __name__ == "__main__":
+    main()
