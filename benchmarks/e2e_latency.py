@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import gc
 import json
 import os
 import platform
@@ -53,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.emulated.hokuyo import EmulatedHokuyo
-from drivers.emulated.ports import PtyPort
+from drivers.emulated.ports import PtyPort, without_gc_pauses
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.hokuyo_models import MODELS
 from drivers.vesc import SetCurrentBrake, SetDuty, SetRpm, SetServoPos
@@ -159,37 +158,35 @@ async def run(scans: int, workdir: Path, extra_env: dict[str, str],
     # The emulators keep every command they hear (hundreds of thousands of objects by the
     # end): the collector's full passes over them would stall this process's loop, and so the
     # emulated lidar, by tens of ms. The instrument must not stall: no collection while it runs.
-    gc.freeze()
-    gc.disable()
-    deadline = time.monotonic() + total * 0.025 + 30.0
-    try:
-        while hokuyo.counters.scans < total:
-            if proc.returncode is not None:
-                raise RuntimeError(f"daemon exited {proc.returncode}: "
-                                   + (workdir / "daemon.log").read_text()[-2000:])
-            if time.monotonic() > deadline:
-                raise RuntimeError("timed out: " + (workdir / "daemon.log").read_text()[-2000:])
-            if cpu0 is None and hokuyo.counters.scans >= WARMUP_SCANS:
-                cpu0, wall0, scans0 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
-            await asyncio.sleep(0.01)
-        await asyncio.sleep(0.1)  # the last scan's command
-        cpu1, wall1, scans1 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
-        rss = peak_rss_mb(proc.pid)
-    finally:
-        if spy is not None and spy.returncode is None:
-            spy.send_signal(signal.SIGINT)
-            await spy.wait()
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                await asyncio.wait_for(proc.wait(), 5)
-            except TimeoutError:
-                proc.kill()
-                await proc.wait()
-        gc.enable()
-        log.close()
-        lidar.close()
-        vport.close()
+    with without_gc_pauses():
+        deadline = time.monotonic() + total * 0.025 + 30.0
+        try:
+            while hokuyo.counters.scans < total:
+                if proc.returncode is not None:
+                    raise RuntimeError(f"daemon exited {proc.returncode}: "
+                                       + (workdir / "daemon.log").read_text()[-2000:])
+                if time.monotonic() > deadline:
+                    raise RuntimeError("timed out: " + (workdir / "daemon.log").read_text()[-2000:])
+                if cpu0 is None and hokuyo.counters.scans >= WARMUP_SCANS:
+                    cpu0, wall0, scans0 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
+                await asyncio.sleep(0.01)
+            await asyncio.sleep(0.1)  # the last scan's command
+            cpu1, wall1, scans1 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
+            rss = peak_rss_mb(proc.pid)
+        finally:
+            if spy is not None and spy.returncode is None:
+                spy.send_signal(signal.SIGINT)
+                await spy.wait()
+            if proc.returncode is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    await asyncio.wait_for(proc.wait(), 5)
+                except TimeoutError:
+                    proc.kill()
+                    await proc.wait()
+            log.close()
+            lidar.close()
+            vport.close()
     assert cpu0 is not None and wall0 is not None
 
     # Command = (first frame's read time, servo position); the motor frame comes first.

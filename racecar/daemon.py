@@ -19,6 +19,7 @@ signal, or an unhandled exception, after which the process exits 1 so systemd re
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import signal
 import statistics
@@ -87,6 +88,9 @@ class Daemon:
         loop.add_signal_handler(signal.SIGHUP, self._reload)
         self._start_vesc()
         self._start_lidar()
+        # Everything built so far lives as long as the process: keep it out of the collector's
+        # full passes, which would otherwise walk it and stall the control loop.
+        gc.freeze()
         _LOGGER.info("started: lidar %s, vesc %s, preset %s, mode %s", self._config.lidar.port,
                      self._config.vesc.port, self._config.preset.value,
                      self._config.drive.mode.value)

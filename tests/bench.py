@@ -9,6 +9,7 @@ from the emulated VESC's side. `walls()` makes range sources for the emulated li
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import signal
 import socket
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from drivers.emulated.hokuyo import EmulatedHokuyo, RangeSource
-from drivers.emulated.ports import PtyPort
+from drivers.emulated.ports import PtyPort, without_gc_pauses
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.hokuyo_models import MODELS
 from drivers.vesc import Command, SetCurrentBrake, SetDuty, SetRpm
@@ -77,6 +78,7 @@ class Bench:
         self._notify = notify
         self._notify_sock: socket.socket | None = None
         self._reader: asyncio.Task[None] | None = None
+        self._stack = contextlib.ExitStack()
 
     def write_config(self, extra: Mapping[str, Any] | None = None) -> None:
         ports = {"lidar": {"port": self.lidar_port.path, "reopen_backoff_max_s": 0.2},
@@ -85,6 +87,7 @@ class Bench:
         self.config_path.write_text(to_toml(table))
 
     async def __aenter__(self) -> Bench:
+        self._stack.enter_context(without_gc_pauses())
         self.lidar_port.plug()
         self.vesc_port.plug()
         self.write_config()
@@ -114,6 +117,7 @@ class Bench:
             self._notify_sock.close()
         self.lidar_port.close()
         self.vesc_port.close()
+        self._stack.close()
 
     async def _read_lines(self) -> None:
         assert self.proc is not None and self.proc.stdout is not None

@@ -14,12 +14,14 @@ This module moves bytes only; what they mean is the device protocol's business.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
+import gc
 import os
 import tempfile
 import time
 import tty
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 _READ_SIZE = 65536
 # A device keeps talking when nobody reads (a streaming lidar with its host gone); past this
@@ -268,3 +270,24 @@ class _OneClient(asyncio.Protocol):
             self._active = False
             self._port._client = None
             self._port._protocol.connection_lost(exc)
+
+
+@contextlib.contextmanager
+def without_gc_pauses() -> Iterator[None]:
+    """Keep the garbage collector's full passes from stalling the emulators' event loop.
+
+    An emulated device stands in for hardware, which never pauses: a collection over a large
+    heap (a test session's, or an emulator's command history) can hold the loop for tens of ms,
+    long enough for the daemon to see a stalled lidar. Existing objects are frozen out of the
+    collector's view and collection is off inside the block; on exit both are undone.
+    """
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()

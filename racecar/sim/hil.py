@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from drivers.emulated.hokuyo import EmulatedHokuyo
-from drivers.emulated.ports import PtyPort
+from drivers.emulated.ports import PtyPort, without_gc_pauses
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.vesc_messages import CommId
 from racecar.command import DriveCommand
@@ -151,7 +151,8 @@ class Hil(Simulation):
             return self.result(0.0)
         self._set_telemetry(0.0)
         hokuyo = EmulatedHokuyo(self.scenario.lidar, source=self._ranges)
-        with tempfile.TemporaryDirectory(prefix="racecar-hil-") as tmp:
+        # The emulators stand in for hardware, which never pauses for a garbage collection.
+        with without_gc_pauses(), tempfile.TemporaryDirectory(prefix="racecar-hil-") as tmp:
             lidar = PtyPort(hokuyo, link_dir=tmp, name="hokuyo")
             vesc = PtyPort(_VescTap(self.vesc, self), link_dir=tmp, name="vesc")
             config_path = Path(tmp) / "config.toml"
