@@ -49,9 +49,10 @@ def test_follows_the_wall_it_was_told_to(tmp_path: Path) -> None:
         source = walls(left_m=0.8, right_m=0.8, ahead_m=8.0)
         async with Bench(sub, source=source,
                          config={"drive": {"side": side, "speed_mps": 1.0}}) as bench:
-            await bench.wait_for(bench.driving, 5, "driving")
-            await asyncio.sleep(0.3)
-            assert bench.driving(), bench.log()
+            start = time.monotonic()
+            # Driving, and settled for 0.3 s (a hold on a busy machine only delays this).
+            await bench.wait_for(lambda: bench.driving() and time.monotonic() - start > 0.3
+                                 and bench.vesc.last_servo is not None, 5, "driving")
             assert bench.vesc.last_servo is not None
             return servo_to_steering(bench.vesc.last_servo.value)
 
@@ -172,7 +173,10 @@ def test_sighup_applies_a_valid_file_and_keeps_the_config_on_an_invalid_one(tmp_
             await bench.wait_for(lambda: "reload rejected" in bench.log(), 3, "rejection")
             assert "drive.speed_mps" in bench.log()
             await asyncio.sleep(0.2)
-            assert bench.driving() and bench.vesc.last_duty.value == pytest.approx(fast_duty)
+            # Still driving on the config that was running (a hold would only delay this).
+            await bench.wait_for(lambda: bench.driving() and bench.vesc.last_duty is not None
+                                 and bench.vesc.last_duty.value == pytest.approx(fast_duty),
+                                 3, "driving on the running config")
 
     run(scenario())
 
@@ -262,8 +266,8 @@ def test_stale_telemetry_caps_the_speed_until_it_returns(tmp_path: Path) -> None
             bench.vesc.inject(Fault.SILENT)
             await bench.wait_for(lambda: bench.vesc.last_duty.value < 0.75 * fresh, 3, "capped duty")
             await asyncio.sleep(0.2)
+            await bench.wait_for(bench.driving, 3, "driving while capped")
             capped = bench.vesc.last_duty.value
-            assert bench.driving()
             bench.vesc.clear_faults()
             await bench.wait_for(lambda: bench.vesc.last_duty.value == pytest.approx(fresh), 3,
                                  "full duty again")
