@@ -448,25 +448,34 @@ def load_config(path: str | Path) -> Config:
 
 
 def to_toml(table: Mapping[str, Any]) -> str:
-    """A config table (scalars, lists and nested tables) as TOML text."""
+    """A table (scalars, lists, nested tables, arrays of tables) as TOML text."""
     lines: list[str] = []
     sections: list[str] = []
+
+    def is_table_array(value: Any) -> bool:
+        return isinstance(value, list) and bool(value) and all(isinstance(v, Mapping) for v in value)
 
     def write(t: Mapping[str, Any], prefix: str) -> None:
         out = lines if not prefix else sections
         for key, value in t.items():
-            if not isinstance(value, Mapping):
+            if not isinstance(value, Mapping) and not is_table_array(value):
                 out.append(f"{key} = {_toml_value(value)}")
         for key, value in t.items():
             if isinstance(value, Mapping):
                 sections.append(f"\n[{prefix}{key}]")
                 write(value, f"{prefix}{key}.")
+            elif is_table_array(value):
+                for item in value:
+                    sections.append(f"\n[[{prefix}{key}]]")
+                    write(item, f"{prefix}{key}.")
 
     write(table, "")
     return "\n".join(lines + sections) + "\n"
 
 
 def _toml_value(value: Any) -> str:
+    if isinstance(value, enum.Enum):
+        return _toml_value(value.value)
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):

@@ -1,0 +1,58 @@
+"""The randomized safety sweep, short: 20 random scenarios in the lock-step simulator.
+
+The full sweep is `benchmarks/safety_sweep.py` (thousands of runs); this is its first 20 cases
+(seed 1: 14 straight runs at up to 4 m/s toward an obstacle that appears at a random distance
+and bearing, 6 wall-following runs), judged by the same physics: a collision is preventable
+when the obstacle appeared farther away than the least stopping distance v t_react + v^2/2a.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import math
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("safety_sweep", REPO / "benchmarks" / "safety_sweep.py")
+assert _spec is not None and _spec.loader is not None
+sweep = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = sweep  # dataclasses look their module up there
+_spec.loader.exec_module(sweep)
+
+CASES = sweep.make_cases(20, seed=1)
+
+
+def test_best_preset_has_no_preventable_collision() -> None:
+    outcomes = sweep.run_cases(CASES, {"preset": "best"}, workers=1)
+    summary = sweep.summarize(outcomes)
+    print(sweep.format_table(outcomes))
+    print(summary)
+    assert summary["runs"] == 20
+    assert summary["collisions_preventable"] == 0, summary["preventable_indices"]
+    # The sweep really tested braking: most obstacles in the path were stopped for, with the
+    # footprint still clear of them, and every run that stopped had room to (slack >= 0).
+    assert summary["obstacle_in_path"] >= 8
+    assert summary["stopped_before_obstacle"] >= 0.7 * summary["obstacle_in_path"]
+    assert summary["stopping_margin_m"]["min"] > 0.0
+    assert summary["physical_slack_m"]["min"] >= 0.0
+
+
+def test_the_judge_flags_a_gate_that_brakes_too_late() -> None:
+    """The same first cases with the seed preset's flat 0.85 m stopping distance above
+    1.5 m/s (v^2/2a alone is 1.33 m at 4 m/s): the judge must find preventable collisions,
+    or it could not fail the test above either."""
+    fast = [c for c in CASES if c.kind == "obstacle" and c.in_path and c.speed_mps > 3.0]
+    assert fast, "the first 20 cases must hold fast in-path obstacle runs"
+    outcomes = sweep.run_cases(fast, {"preset": "seed"}, workers=1)
+    assert any(o.preventable for o in outcomes), [(o.index, o.collided) for o in outcomes]
+    for o in outcomes:
+        if o.preventable:
+            assert o.free_distance_m > o.least_stop_m and o.impact_speed_mps > 0.0
+
+
+def test_least_stopping_distance_is_the_physics() -> None:
+    car = sweep.VehicleParams()
+    reaction = 0.025 + 0.002 + car.actuation_delay_s
+    assert math.isclose(sweep.least_stopping_m(4.0, car, 0.002),
+                        4.0 * reaction + 16.0 / (2 * car.max_decel_mps2))

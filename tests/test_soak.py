@@ -1,0 +1,42 @@
+"""A short soak: `racecar run` against the emulated devices for ~8 s, measured from outside.
+
+The long run is `benchmarks/soak.py` (30 minutes by default); this is the same harness, short
+enough for every CI run. Scenario: a UST-10LX streaming at 40 Hz, a wall to the left, free road
+ahead. Measured: the daemon's open file descriptors and RSS over time (/proc/PID), motor
+commands received by the emulated VESC in every second, scans sent vs scans the daemon says it
+processed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
+assert _spec is not None and _spec.loader is not None
+soak = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = soak  # dataclasses look their module up there
+_spec.loader.exec_module(soak)
+
+
+def test_short_soak_no_fd_growth_and_commands_keep_flowing(tmp_path: Path) -> None:
+    result = asyncio.run(asyncio.wait_for(
+        soak.run_soak(8.0, sample_s=0.5, warmup_s=3.0, workdir=tmp_path), 40))
+    print(soak.format_table(result))
+    assert result.daemon_alive, result.problems
+    assert result.samples >= 12
+    # Open fds: the same count at the end as at the start (no per-scan or per-write leak).
+    assert result.fd_growth == 0, (result.fds_start, result.fds_end)
+    assert result.fds_end == result.fds_start
+    # Commands keep flowing: every whole second the VESC heard a motor command at least 20
+    # times (40 Hz scans, each answered by one), and the daemon was driving, not holding.
+    assert result.min_motor_commands_per_s >= 20, result.problems
+    assert result.forward_commands > 0.9 * result.motor_commands
+    # Scans: the daemon processed what the lidar sent, +-1 at each status-window edge.
+    assert result.status_lines >= 5
+    assert abs(result.missed_scans) <= 2 + result.scans_sent_in_windows // 100
+    assert result.malformed_frames_at_vesc == 0
+    assert result.errors_logged == 0
