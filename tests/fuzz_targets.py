@@ -44,7 +44,7 @@ from drivers.errors import DriverError, ProtocolError
 from drivers.scip import (NEED_DATA, BadReply, InfoReply, Reply, ScanBlock, ScipParser)
 from drivers.scip_encode import (encode_info_reply, encode_legacy_reply, encode_reply,
                                  encode_scan)
-from drivers.vesc import (DEFAULT_MAX_PAYLOAD, FrameDecoder, FwVersion, GetValuesRequest,
+from drivers.vesc import (DEFAULT_MAX_PAYLOAD, Firmware, FrameDecoder, FwVersion, GetValuesRequest,
                           SetCurrentBrake, SetDuty, SetRpm, SetServoPos, Values, encode,
                           parse_command, parse_reply)
 
@@ -91,18 +91,24 @@ def scip_target(data: bytes) -> None:
         drain_scip(parser, SCIP_CAP, len(piece))
 
 
-def decode_payload(payload: bytes) -> None:
-    """Both decoders on one payload, for each firmware; only the drivers' own errors pass."""
-    for firmware in (None, *FIRMWARES):
+def decode_payload_as(payload: bytes, firmware: Firmware | None) -> None:
+    """Both decoders on one payload for one firmware (None: before FW_VERSION is known, which
+    only replies can be); only the drivers' own errors pass."""
+    try:
+        parse_reply(payload, firmware)
+    except DriverError:
+        pass
+    if firmware is not None:
         try:
-            parse_reply(payload, firmware)
+            parse_command(payload, firmware)
         except DriverError:
             pass
-        if firmware is not None:
-            try:
-                parse_command(payload, firmware)
-            except DriverError:
-                pass
+
+
+def decode_payload(payload: bytes) -> None:
+    """`decode_payload_as` for every firmware."""
+    for firmware in (None, *FIRMWARES):
+        decode_payload_as(payload, firmware)
 
 
 def vesc_target(data: bytes) -> None:

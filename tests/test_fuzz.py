@@ -28,13 +28,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import fuzz_targets
-from drivers.errors import DriverError
 from drivers.scip import MAX_REPLY_BYTES, BadReply, InfoReply, Reply, ScanBlock, ScipParser
 from drivers.scip_encode import (encode_info_reply, encode_legacy_reply, encode_reply,
                                  encode_scan)
 from drivers.vesc import (DEFAULT_MAX_PAYLOAD, Alive, FrameDecoder, FwVersion,
                           GetValuesRequest, SetCurrent, SetCurrentBrake, SetDuty, SetRpm,
-                          SetServoPos, Values, encode, frame, parse_command, parse_reply)
+                          SetServoPos, Values, encode, frame)
 
 HERE = Path(__file__).resolve().parent
 
@@ -297,15 +296,7 @@ def test_vesc_valid_frames_pass_unchanged_whatever_the_chunking(frames: list[byt
        st.sampled_from([None, *FIRMWARES]))
 def test_vesc_payload_decoders_raise_only_driver_errors(payload: bytes, firmware) -> None:  # type: ignore[no-untyped-def]
     """Any payload (often with a real COMM id in front) on any firmware."""
-    try:
-        parse_reply(payload, firmware)
-    except DriverError:
-        pass
-    if firmware is not None:
-        try:
-            parse_command(payload, firmware)
-        except DriverError:
-            pass
+    fuzz_targets.decode_payload_as(payload, firmware)
 
 
 def test_vesc_false_start_holds_at_most_one_frame() -> None:
