@@ -48,6 +48,12 @@ TABLE: tuple[Row, ...] = (
     Row("wall_follow.corner_factor",       2.0,       4.0,
         "seed: unstated, 2.0 chosen; best: a corner seen ~1.85 m ahead leaves room to turn at "
         "the 1.2 m radius the right servo limit allows"),
+    Row("wall_follow.corner_cone_deg",     180.0,     15.0,
+        "seed: the whole front third (report §2.1.1); best: a corner is a wall ahead. In a "
+        "1.4-3.1 m hall both walls fill the front third and read as a corner, the far wall "
+        "joined the fit and the car turned away into a gate stop: sweep (2000 cases, 600 "
+        "wall-following) false stops 73 -> 24 (71 -> 14 in halls), 15 and 20 alike; Table I "
+        "and the 45-degree and corner runs unchanged"),
     Row("wall_follow.keep_fraction",       0.5,       0.8,
         "seed: unstated, 0.5 chosen (at a corner it drops every front point); best: keeps the "
         "nearer front points, so the fitted wall bends into the corner"),

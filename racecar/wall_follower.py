@@ -3,9 +3,10 @@
 Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by config:
 - slicing: the field of view split by ANGLE into three equal parts (right, front, left; never by
   index, so 240 and 270 degree sensors slice alike); the side away from the wall discarded; a
-  corner when the median front range is under `corner_factor` x the desired distance; the
-  front joined to the side only at a corner; the closest `keep_fraction` of the chosen points
-  kept (rounded up);
+  corner when the median range of the front third within `corner_cone_deg` of the heading (a
+  wall coming into view ahead; 180 = the whole third, the seed's) is under `corner_factor` x
+  the desired distance; the whole front third joined to the side only at a corner; the
+  closest `keep_fraction` of the chosen points kept (rounded up);
 - the fit: a least-squares line (`ols`, the seed's y-on-x, or `tls`, perpendicular distances),
   giving the distance from the lidar to the wall and the wall's angle;
 - the PID (`Pid`) on the error of that distance, or of the distance predicted `lookahead_m`
@@ -199,6 +200,7 @@ class WallFollower:
         self._masks_version = -1
         self._side_mask = np.empty(0, dtype=bool)
         self._front_mask = np.empty(0, dtype=bool)
+        self._cone_mask = np.empty(0, dtype=bool)
         self.last: WallEstimate | None = None
         self.mode = FollowMode.LOST
 
@@ -210,6 +212,9 @@ class WallFollower:
         angles = points.angles
         self._front_mask = (angles >= first) & (angles <= second)
         self._side_mask = angles > second if self._side > 0 else angles < first
+        # The corner test's cone: the front third's ranges within corner_cone_deg of the heading.
+        cone = math.radians(self._wall.corner_cone_deg)
+        self._cone_mask = self._front_mask & (np.abs(angles) <= cone)
         self._masks_version = points.angles_version
 
     def estimate(self, points: ScanPoints) -> WallEstimate | None:
@@ -217,7 +222,7 @@ class WallFollower:
         if self._masks_version != points.angles_version:
             self._slice_masks(points)
         usable = points.usable
-        front = points.r[self._front_mask & usable]
+        front = points.r[self._cone_mask & usable]
         desired = self._drive.desired_distance_m
         corner = front.size > 0 and median(front) < self._wall.corner_factor * desired
         chosen = np.flatnonzero((self._side_mask | self._front_mask if corner else self._side_mask)

@@ -19,6 +19,8 @@ from drivers.types import Telemetry
 from racecar.command import DriveCommand, StopReason
 from racecar.config import parse_config
 from racecar.pipeline import Pipeline
+from racecar.sim.runner import run_scenario
+from racecar.sim.scenario import parse_scenario
 from racecar.sim.suite import run_job, suite_jobs
 from synthetic_scans import Circle, Segment, beam_angles, cast, make_scan, wall, world_scan
 
@@ -312,6 +314,26 @@ def test_best_turns_the_concave_corner_without_a_stop_and_scores_the_target():
     r = suite_run("Left Concave Slow")
     assert r.safety_stops == 0 and r.travel_m > 16.0
     assert r.score >= 0.98
+
+
+def test_best_follows_a_narrow_hall_without_a_false_stop():
+    # The safety sweep's case 18 (of 2000): a 2.5 m hall, the right wall followed at 0.91 m at
+    # 3.3 m/s. The whole front third's median (both walls) read as a corner, the fit mixed the
+    # two walls, the car turned ~80 degrees away and the gate stopped it at 1.93 s. With the
+    # corner tested within corner_cone_deg of the heading it drives the hall with no stop.
+    table = {
+        "name": "sweep 18: wall_follow right", "duration_s": 9.131, "lidar": "UST-10LX",
+        "seed": 477829856, "sim": {"range_noise_m": 0.0289, "dropout_fraction": 0.027},
+        "drive": {"mode": "wall_follow", "side": "right", "speed_mps": 3.2708,
+                  "desired_distance_m": 0.9098},
+        "car": {"pose": [0.0, 0.0, -3.398]},
+        "walls": [{"points": [[-2.0, -1.0142], [39.87, -0.5678]]},
+                  {"points": [[-2.0, 1.5081], [39.87, 1.9545]]}],
+    }
+    r = run_scenario(parse_scenario(table), {"preset": "best"})
+    assert r.safety_stops == 0 and not r.collided
+    assert r.travel_m > 25.0
+    assert r.mean_abs_error_m < 0.1
 
 
 @pytest.mark.parametrize("name", ["wall 4 m/s +0 deg", "wall 3.5 m/s +0 deg",

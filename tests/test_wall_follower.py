@@ -91,6 +91,26 @@ def test_a_corner_ahead_switches_slicing_to_join_the_front():
     assert near.distance_m < 0.49 and near.angle_rad < -0.05
 
 
+def test_a_hall_is_no_corner_but_a_wall_ahead_is():
+    # A 1.5 m hall followed on the right at 0.9 m: the followed wall fills the front third's
+    # right half within 1.3-2.6 m, the opposite wall its left half, so the whole third's median
+    # is under 4.0 x 0.9 m and the seed's test (the whole front third) calls it a corner, which
+    # joined the far wall into the fit (the sweep's false stops). best tests only the ranges
+    # within corner_cone_deg of the heading: the hall ahead is open, a wall 3 m ahead is not.
+    side = {"drive": {"side": "right", "desired_distance_m": 0.9}}
+    hall = [wall(0.9, 0.0, left=False), wall(0.6, 0.0, left=True)]
+    ahead = [*hall, ((3.0, -5.0), (3.0, 5.0))]
+    best = follower("best", **side)
+    whole = follower("custom", **side, wall_follow={"corner_cone_deg": 180.0})
+    open_hall = best.estimate(points_of(world_scan(hall)))
+    assert open_hall is not None and not open_hall.corner
+    assert open_hall.distance_m == pytest.approx(0.9, abs=0.01)
+    assert abs(open_hall.angle_rad) < 0.01
+    assert whole.estimate(points_of(world_scan(hall))).corner
+    corner = best.estimate(points_of(world_scan(ahead)))
+    assert corner is not None and corner.corner
+
+
 def test_the_side_away_from_the_wall_is_discarded():
     # A right wall nearer than the left one must not change the left wall's estimate.
     wf = follower("seed")
