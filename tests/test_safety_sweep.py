@@ -8,17 +8,11 @@ when the obstacle appeared farther away than the least stopping distance v t_rea
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import math
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location("safety_sweep", REPO / "benchmarks" / "safety_sweep.py")
-assert _spec is not None and _spec.loader is not None
-sweep = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = sweep  # dataclasses look their module up there
-_spec.loader.exec_module(sweep)
+import benchmark_scripts
+
+sweep = benchmark_scripts.load("safety_sweep")
 
 CASES = sweep.make_cases(20, seed=1)
 

@@ -10,16 +10,11 @@ processed.
 from __future__ import annotations
 
 import asyncio
-import importlib.util
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location("soak", REPO / "benchmarks" / "soak.py")
-assert _spec is not None and _spec.loader is not None
-soak = importlib.util.module_from_spec(_spec)
-sys.modules[_spec.name] = soak  # dataclasses look their module up there
-_spec.loader.exec_module(soak)
+import benchmark_scripts
+
+soak = benchmark_scripts.load("soak")
 
 
 def test_short_soak_no_fd_growth_and_commands_keep_flowing(tmp_path: Path) -> None:
