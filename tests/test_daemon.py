@@ -82,12 +82,17 @@ def test_brakes_when_an_obstacle_appears_ahead(tmp_path: Path) -> None:
     print(f"obstacle ahead: first brake after {took * 1e3:.0f} ms")
 
 
-@pytest.mark.parametrize("fault", ["stall", "unplug", "garbage", "blinded", "frozen_clock"])
+LIDAR_FAULTS = ["stall", "unplug", "garbage", "bad_checksums", "truncated", "error_status",
+                "blinded", "frozen_clock"]
+
+
+@pytest.mark.parametrize("fault", LIDAR_FAULTS)
 def test_lidar_fault_brakes_then_recovers(tmp_path: Path, fault: str) -> None:
-    """Scenario: driving; then the lidar stalls, is unplugged, sends only corrupt frames, is
-    blinded (most points error codes) or repeats its timestamp. Outcome: a brake within the
-    stale time (bounded generously), the daemon keeps running, and it drives again only after
-    the fault ends and healthy scans return."""
+    """Scenario: driving; then the lidar stalls, is unplugged, sends only corrupt frames, only
+    frames with wrong checksums, only truncated frames, reports an error status (01, laser
+    malfunction) instead of scans, is blinded (most points error codes) or repeats its
+    timestamp. Outcome: a brake within the stale time (bounded generously), the daemon keeps
+    running, and it drives again only after the fault ends and healthy scans return."""
 
     async def scenario() -> tuple[float, float]:
         async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}}) as bench:
@@ -95,12 +100,12 @@ def test_lidar_fault_brakes_then_recovers(tmp_path: Path, fault: str) -> None:
             await bench.wait_for(bench.driving, 5, "driving")
             start = {"stall": hokuyo.stall, "unplug": bench.lidar_port.unplug,
                      "garbage": lambda: hokuyo.corrupt_frames(10_000),
+                     "bad_checksums": lambda: hokuyo.bad_checksums(10_000),
+                     "truncated": lambda: hokuyo.truncate_frames(10_000),
+                     "error_status": lambda: hokuyo.inject_status("01", 10_000),
                      "blinded": lambda: hokuyo.drop_points(0.95),
                      "frozen_clock": hokuyo.freeze_timestamp}[fault]
-            end = {"stall": hokuyo.resume, "unplug": bench.lidar_port.plug,
-                   "garbage": lambda: hokuyo.corrupt_frames(-hokuyo._corrupt_next),
-                   "blinded": lambda: hokuyo.drop_points(0.0),
-                   "frozen_clock": lambda: hokuyo.freeze_timestamp(False)}[fault]
+            end = bench.lidar_port.plug if fault == "unplug" else hokuyo.clear_faults
             start()
             braked = await bench.wait_for(bench.braking, 2, f"brake after {fault}")
             await asyncio.sleep(0.5)
@@ -117,6 +122,22 @@ def test_lidar_fault_brakes_then_recovers(tmp_path: Path, fault: str) -> None:
     print(f"{fault}: brake after {braked * 1e3:.0f} ms, driving again {resumed * 1e3:.0f} ms "
           "after the fault ended")
     assert braked < BRAKE_BOUND_S
+
+
+def test_a_burst_of_random_bytes_costs_at_most_a_short_hold(tmp_path: Path) -> None:
+    """Scenario: driving; 4 KiB of random bytes arrive between two scans. Outcome: the daemon
+    resynchronises on the next scan and keeps driving (or re-arms at once), and never dies."""
+
+    async def scenario() -> None:
+        async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}}) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            bench.hokuyo.send_garbage(4096)
+            await asyncio.sleep(0.3)
+            await bench.wait_for(bench.driving, 3, "driving after the burst")
+            assert bench.proc is not None and bench.proc.returncode is None
+            assert bench.vesc.malformed_frames == 0
+
+    run(scenario())
 
 
 def test_vesc_lost_and_back(tmp_path: Path) -> None:

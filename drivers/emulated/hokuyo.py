@@ -109,6 +109,13 @@ class EmulatedHokuyo(asyncio.Protocol):
         self._laser_on = False
         self._tm_mode = False
         # faults
+        self.clear_faults()
+        self.health = _HEALTHY  # the II STAT line
+
+    # --- fault injection (each affects scan frames of MD/MS/ME streams) ---------------------
+
+    def clear_faults(self) -> None:
+        """End every injected fault: the sensor streams healthy scans again."""
         self._corrupt_next = 0
         self._bad_sum_next = 0
         self._bad_sum_until_s = 0.0
@@ -118,9 +125,6 @@ class EmulatedHokuyo(asyncio.Protocol):
         self._frozen_ms: int | None = None
         self._freeze = False
         self._drop_fraction = 0.0
-        self.health = _HEALTHY  # the II STAT line
-
-    # --- fault injection (each affects scan frames of MD/MS/ME streams) ---------------------
 
     def corrupt_frames(self, count: int = 1) -> None:
         """Change one data character in each of the next `count` scans: their sums fail."""
