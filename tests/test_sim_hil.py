@@ -159,5 +159,6 @@ def test_cli_hil_prints_the_same_json_keys_as_lock_step(
 def test_cli_refuses_hil_with_a_suite(capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
-    assert cli.run(parser.parse_args(["--hil", "--suite", "seed"])) == cli.EXIT_CONFIG
-    assert "--hil runs one scenario" in capsys.readouterr().err
+    for flag in (["--hil"], ["--record", "out"]):
+        assert cli.run(parser.parse_args([*flag, "--suite", "seed"])) == cli.EXIT_CONFIG
+        assert "run one scenario, not a suite" in capsys.readouterr().err

@@ -4,7 +4,7 @@
     racecar sim SCENARIO.toml        one scenario, lock-step (as fast as the machine allows)
     racecar sim --hil SCENARIO.toml  one scenario driven by the real daemon, in real time
     racecar sim --suite seed         the report's Tables I-III with the seed and best presets
-    options: --json, --plot DIR, --config PATH, --preset NAME, --trials N, --workers N
+    options: --json, --plot DIR, --record DIR, --config PATH, --preset NAME, --trials N, --workers N
 
 The config is `--config PATH`, else the car's or the repository's config.toml, else the
 built-in defaults; a scenario's sections are merged over it for that run.
@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", type=Path, metavar="DIR",
                         help=f"write PNG figures to DIR (the demo writes to ./{DEFAULT_PLOT_DIR} "
                              "unless told otherwise)")
+    parser.add_argument("--record", type=Path, metavar="DIR",
+                        help="record the run as an MCAP file in DIR (lock-step; needs the "
+                             "'log' extra); `racecar report` reads it")
     parser.add_argument("--config", type=Path, metavar="PATH",
                         help="config file the scenario's sections are merged over")
     parser.add_argument("--preset", choices=["seed", "best", "custom"],
@@ -72,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
         if args.suite:
             if args.scenario is not None:
                 raise ConfigError("give a scenario file or --suite, not both")
-            if args.hil:
-                raise ConfigError("--hil runs one scenario, not a suite")
+            if args.hil or args.record:
+                raise ConfigError("--hil and --record run one scenario, not a suite")
             if args.trials < 1 or args.workers < 1:
                 raise ConfigError("--trials and --workers must be at least 1")
             return _run_suite(args, base, source)
@@ -92,6 +95,8 @@ def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int
     from racecar.sim.scenario import builtin_scenario, load_scenario
 
     scenario = load_scenario(args.scenario) if args.scenario else builtin_scenario()
+    if args.hil and args.record:
+        raise ConfigError("--record records lock-step runs; the daemon will record HIL runs")
     if args.hil:
         try:
             result = asyncio.run(run_hil(scenario, base))
@@ -99,7 +104,9 @@ def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int
             print(f"racecar sim --hil: {err}", file=sys.stderr)
             return EXIT_DAEMON
     else:
-        result = run_scenario(scenario, base)
+        result = run_scenario(scenario, base, record_dir=args.record)
+        if args.record:
+            print(f"recorded in {args.record}", file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:

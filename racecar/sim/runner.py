@@ -25,9 +25,11 @@ result keys of the simulator's issue are `Simulation`'s. This module does not pa
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +39,7 @@ from drivers.types import Telemetry
 from racecar.command import DriveCommand
 from racecar.config import Config, DriveMode, FollowSide
 from racecar.pipeline import Pipeline
+from racecar.recorder import LogConfig, Recorder
 from racecar.sim.lidar import SimLidar
 from racecar.sim.scenario import Scenario
 from racecar.sim.vehicle import Motion, Vehicle, VehicleState
@@ -197,12 +200,15 @@ class Simulation:
             fet_temp_c=ROOM_TEMP_C, motor_temp_c=ROOM_TEMP_C, fault_code=0, tachometer=0,
             tachometer_abs=0, host_time_s=time_s)
 
-    def record(self, now: float, cmd: DriveCommand) -> None:
-        """The trace row of the scan at `now`: the true state now and the command `cmd`."""
+    def record(self, now: float, cmd: DriveCommand) -> float:
+        """The trace row of the scan at `now`: the true state now and the command `cmd`.
+
+        Returns the row's true distance to the followed wall (NaN when not following)."""
         wall = self.world.wall_distance_m(self.pose, self._side) if self.following else math.nan
         s = self.vehicle.state
         self._rows.append((now, s.x_m, s.y_m, s.heading_rad, s.speed_mps, wall,
                            self.clearance_m, cmd.speed_mps, cmd.steering_rad, is_stop(cmd)))
+        return wall
 
     def result(self, wall_s: float) -> RunResult:
         """The run reduced to the result keys, `wall_s` the wall-clock seconds it took."""
@@ -229,11 +235,17 @@ class Simulation:
 
 
 class LockStep(Simulation):
-    """One scenario's simulation in simulated time; `run()` carries it out once."""
+    """One scenario's simulation in simulated time; `run()` carries it out once.
 
-    def __init__(self, scenario: Scenario, config: Config) -> None:
+    With a `recorder` (`racecar.recorder.Recorder`), every scan, telemetry poll, command with
+    the gate's verdict and wall estimate, and the truth are recorded, in simulated time, as the
+    daemon records a run on the car; `racecar report` reads the file.
+    """
+
+    def __init__(self, scenario: Scenario, config: Config, recorder: Recorder | None = None) -> None:
         super().__init__(scenario, config)
         self.pipeline = Pipeline(config)
+        self._recorder = recorder
 
     def run(self) -> RunResult:
         started = time.perf_counter()
@@ -242,7 +254,10 @@ class LockStep(Simulation):
         telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
         telemetry: Telemetry | None = None
         polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
+        rec = self._recorder
         self.start()
+        if rec is not None:
+            rec.config(self.config, 0.0)
         for n_scan in range(math.floor(sc.duration_s / scan_period + 1e-9) + 1):
             now = n_scan * scan_period
             before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
@@ -258,15 +273,37 @@ class LockStep(Simulation):
                                         np.concatenate(([before[1]], motion.speed_mps))))
                 telemetry = self.telemetry(speed, t_poll)
                 polls = last_poll + 1
+                if rec is not None:
+                    rec.telemetry(telemetry)
             scan = self.lidar.scan(self.pose, self.world, now)
             cmd = self.pipeline.step(scan, telemetry, now)
             self.vehicle.command(cmd, now + sc.sim.processing_delay_s)
-            self.record(now, cmd)
+            wall = self.record(now, cmd)
+            if rec is not None:
+                p = self.pipeline
+                rec.scan(scan)
+                rec.command(cmd, p.verdict, p.wall, now, desired=p.desired,
+                            latency_s=sc.sim.processing_delay_s)
+                rec.truth(now, self.pose, self.vehicle.state.speed_mps, wall, self.clearance_m)
         if not self.collided:
             self.advance(sc.duration_s)
         return self.result(time.perf_counter() - started)
 
 
-def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = None) -> RunResult:
-    """Run `scenario` with its sections merged over `base_config` (config.toml's table)."""
-    return LockStep(scenario, scenario.config(base_config)).run()
+def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = None,
+                 record_dir: Path | None = None) -> RunResult:
+    """Run `scenario` with its sections merged over `base_config` (config.toml's table);
+    with `record_dir`, also record it there as an MCAP file named after the scenario."""
+    config = scenario.config(base_config)
+    if record_dir is None:
+        return LockStep(scenario, config).run()
+    recorder = Recorder(LogConfig(enabled=True, folder=str(record_dir)),
+                        run_name=_slug(scenario.name), wait_when_full=True)
+    try:
+        return LockStep(scenario, config, recorder).run()
+    finally:
+        recorder.close()
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "run"
