@@ -71,6 +71,7 @@ class Daemon:
         self._done: asyncio.Future[int] | None = None
         self._ready_sent = False
         self._shown = ("", "")  # (health line, gate line) last logged
+        self._shown_state: tuple[object, ...] = ()  # what they were made from
         self._status = _StatusWindow()
         self._next_watchdog_s = 0.0
         # systemd sets the watchdog once, in the environment: read it once, not every tick.
@@ -281,15 +282,21 @@ class Daemon:
 
     def _log_state(self) -> None:
         sup = self._supervisor
-        health = "armed" if sup.health is Health.ARMED else f"{sup.health.value}: {sup.reason}"
         verdict = self._pipeline.verdict
-        gate = "" if verdict.reason is StopReason.NONE else f"gate stop: {verdict.reason.value}"
-        if (health, gate) == self._shown:
+        # Called every tick and every scan: compare the raw state, format only on a change.
+        state = (sup.health, sup.reason, verdict.reason)
+        if state == self._shown_state:
             return
+        self._shown_state = state
+        health = "armed" if sup.health is Health.ARMED else f"{sup.health.value}: {sup.reason}"
+        gate = "" if verdict.reason is StopReason.NONE else f"gate stop: {verdict.reason.value}"
         if health != self._shown[0]:
             _LOGGER.log(logging.WARNING if sup.health is Health.HELD else logging.INFO, "%s", health)
         if gate != self._shown[1]:
-            _LOGGER.warning("%s", gate) if gate else _LOGGER.info("gate clear")
+            if gate:
+                _LOGGER.warning("%s", gate)
+            else:
+                _LOGGER.info("gate clear")
         self._shown = (health, gate)
 
     def _log_status(self, now: float) -> None:

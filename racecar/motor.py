@@ -65,13 +65,14 @@ class MotorOutput:
 
     def stop(self, reason: str, now_s: float) -> None:
         """Brake, keeping the wheels where they point (a stop must not swerve)."""
-        steering = self.last.command.steering_rad if self.last is not None else 0.0
-        command = DriveCommand(0.0, steering, brake=True, reason=reason)
-        self._write(command, now_s, self._actuator.setpoint(command, None, now_s))
+        self._brake(reason, self.last.command.steering_rad if self.last is not None else 0.0, now_s)
 
     def centre(self, reason: str, now_s: float) -> None:
         """Brake with the wheels straight: the last words before the daemon exits."""
-        command = DriveCommand(0.0, 0.0, brake=True, reason=reason)
+        self._brake(reason, 0.0, now_s)
+
+    def _brake(self, reason: str, steering_rad: float, now_s: float) -> None:
+        command = DriveCommand(0.0, steering_rad, brake=True, reason=reason)
         self._write(command, now_s, self._actuator.setpoint(command, None, now_s))
 
     def keepalive(self, now_s: float) -> None:
