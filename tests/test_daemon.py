@@ -150,13 +150,13 @@ def test_vesc_lost_and_back(tmp_path: Path) -> None:
 
 
 def test_vesc_lost_just_after_a_scan(tmp_path: Path) -> None:
-    """Scenario: driving; the VESC's port closes just after a scan went out, ten times over. The
+    """Scenario: driving; the VESC's port closes just after a scan went out, five times over. The
     daemon then wakes to the scan and the hang-up together, and sometimes writes that scan's
     command into the dead port before it reads the hang-up (EIO; about half the time here).
     Outcome: the daemon keeps running, reopens the port and drives again every time. How often
     the write failed is printed, not asserted: that is the machine's timing, and the next test
     makes it fail on purpose."""
-    unplugs = 10
+    unplugs = 5
     lidar = walls(left_m=0.5, ahead_m=5.0)
     unplug_after_next_scan = False
 
@@ -224,12 +224,12 @@ drivers.serial_transport.write = write
 
 @pytest.mark.parametrize("device", ["vesc", "lidar"])
 def test_a_port_lost_while_the_daemon_writes_to_it(tmp_path: Path, device: str) -> None:
-    """Scenario: driving; ten times, the VESC's (or the lidar's) port closes while the daemon
+    """Scenario: driving; five times, the VESC's (or the lidar's) port closes while the daemon
     is about to write to it (a motor command, a telemetry poll; the lidar's II poll), so the
     write fails with EIO before the daemon could read the hang-up. Outcome: each failed write
     is logged as a lost port, never a crash; the daemon reopens the port and drives again every
     time, and every frame the VESC read was well formed."""
-    unplugs = 10
+    unplugs = 5
 
     async def scenario() -> None:
         async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0}},

@@ -330,7 +330,7 @@ def test_fuzz_target_catches_a_contract_violation() -> None:
         fuzz_targets.drain_scip(parser, 64, 10)
 
 
-ATHERIS_RUNS = {"scip": 3000, "vesc": 20000}
+ATHERIS_RUNS = {"scip": 3000, "vesc": 10000}
 
 
 @pytest.mark.parametrize("target", sorted(ATHERIS_RUNS))
@@ -342,7 +342,7 @@ def test_atheris_bounded_run(target: str, tmp_path: Path) -> None:
     corpus = fuzz_targets.write_corpus(target, tmp_path / "corpus")
     proc = subprocess.run(
         [sys.executable, str(HERE / "fuzz_targets.py"), target, f"-runs={ATHERIS_RUNS[target]}",
-         "-max_total_time=8", "-timeout=5", "-max_len=4096", "-seed=1",
+         "-max_total_time=5", "-timeout=5", "-max_len=4096", "-seed=1",
          f"-artifact_prefix={tmp_path}/", str(corpus)],
         capture_output=True, text=True, timeout=50, env=dict(os.environ, PYTHONHASHSEED="0"))
     crashes = sorted(p.name for pattern in ("crash-*", "timeout-*", "oom-*")

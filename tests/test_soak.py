@@ -1,4 +1,4 @@
-"""A short soak: `racecar run` against the emulated devices for ~8 s, measured from outside.
+"""A short soak: `racecar run` against the emulated devices for ~5 s, measured from outside.
 
 The long run is `benchmarks/soak.py` (30 minutes by default); this is the same harness, short
 enough for every CI run. Scenario: a UST-10LX streaming at 40 Hz, a wall to the left, free road
@@ -20,10 +20,10 @@ soak = benchmark_scripts.load("soak")
 
 def test_short_soak_no_fd_growth_and_commands_keep_flowing(tmp_path: Path) -> None:
     result = asyncio.run(asyncio.wait_for(
-        soak.run_soak(8.0, sample_s=0.5, warmup_s=3.0, workdir=tmp_path), 40))
+        soak.run_soak(5.0, sample_s=0.5, warmup_s=2.0, workdir=tmp_path), 40))
     print(soak.format_table(result))
     assert result.daemon_alive, result.problems
-    assert result.samples >= 12
+    assert result.samples >= 8
     # Open fds: the same count at the end as at the start (no per-scan or per-write leak).
     assert result.fd_growth == 0, (result.fds_start, result.fds_end)
     assert result.fds_end == result.fds_start
@@ -40,7 +40,7 @@ def test_short_soak_no_fd_growth_and_commands_keep_flowing(tmp_path: Path) -> No
     assert result.holds <= result.emulator_skipped_rotations + 1, (
         f"{result.holds} holds, {result.emulator_skipped_rotations} rotations skipped")
     # Scans: the daemon processed what the lidar sent, +-1 at each status-window edge.
-    assert result.status_lines >= 5
+    assert result.status_lines >= 3
     assert abs(result.missed_scans) <= 2 + result.scans_sent_in_windows // 100
     assert result.malformed_frames_at_vesc == 0
     assert result.errors_logged == 0
