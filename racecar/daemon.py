@@ -339,7 +339,9 @@ class Daemon:
 
     def _process(self) -> None:
         scan, self._pending = self._pending, None
-        if scan is None or self._motor is None:
+        # A stop can come between a scan and its step (a signal, a directed run's end): the
+        # stop's brake is then the last decision, and a scan queued before it never drives.
+        if scan is None or self._motor is None or (self._done is not None and self._done.done()):
             return
         now = time.monotonic()
         was_armed = self._supervisor.health is Health.ARMED

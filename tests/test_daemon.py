@@ -352,6 +352,48 @@ def test_sigterm_brakes_centres_and_exits_0(tmp_path: Path) -> None:
     run(scenario())
 
 
+STOP_WITH_A_SCAN_PENDING = launcher("""
+import signal
+from racecar.daemon import Daemon
+_on_scan = Daemon._on_scan
+_armed = False
+def _arm(signum, frame):
+    global _armed
+    _armed = True
+def on_scan(self, scan):
+    global _armed
+    _on_scan(self, scan)
+    if _armed:
+        _armed = False
+        self._finish(0, "signal SIGTERM, a scan pending")
+Daemon._on_scan = on_scan
+signal.signal(signal.SIGUSR1, _arm)
+""")
+
+
+def test_a_stop_with_a_scan_pending_stays_braked(tmp_path: Path) -> None:
+    """Scenario: driving; the stop (a signal, the end of a directed run) comes while a scan is
+    waiting for its control step: the launcher stops the daemon right after the next scan is
+    queued, the order a signal arriving between the two would give. Outcome: the queued scan
+    is never turned into a motor command: the last thing the VESC hears is the stop's brake,
+    and the daemon exits 0."""
+
+    async def scenario() -> None:
+        async with Bench(tmp_path, source=walls(left_m=0.9, ahead_m=8.0),
+                         launcher=STOP_WITH_A_SCAN_PENDING) as bench:
+            await bench.wait_for(bench.driving, 5, "driving")
+            armed_s = time.monotonic()
+            await bench.signal(signal.SIGUSR1)
+            assert await bench.exit_code() == 0
+            assert "a scan pending" in bench.log()
+            after = [c for _, c in bench.motor_commands_since(armed_s)]
+            first_brake = next(i for i, c in enumerate(after) if isinstance(c, SetCurrentBrake))
+            assert not any(is_forward(c) for c in after[first_brake:]), after[first_brake:]
+            assert bench.vesc.malformed_frames == 0
+
+    run(scenario())
+
+
 def test_sd_notify_ready_and_watchdog(tmp_path: Path) -> None:
     async def scenario() -> None:
         async with Bench(tmp_path, notify=True) as bench:
