@@ -289,6 +289,10 @@ class SpeedConfig:
                                        doc="v <= sqrt(2 a (free distance ahead - standoff))")
     approach_standoff_m: float = param(0.5, lo=0.0, hi=5.0,
                                        doc="free distance ahead of the bumper kept at the end")
+    followed_wall_band_m: float = param(
+        0.05, lo=0.0, hi=1.0,
+        doc="state law: points within this of the fitted wall (or beyond it) are the followed "
+            "wall, no obstacle while the law can still land on the line before it")
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,9 +497,9 @@ class SteeringConfig:
                                    doc="state: the error decays at speed / lookahead, this at least")
     heading_rate_ratio: float = param(2.0, lo=0.5, hi=10.0,
                                       doc="state: heading loop's rate over the distance loop's")
-    approach_max_deg: float = param(45.0, lo=1.0, hi=89.0,
+    approach_max_deg: float = param(55.0, lo=1.0, hi=89.0,
                                     doc="state: the steepest heading at the wall it asks for")
-    turn_out_fraction: float = param(0.7, lo=0.05, hi=1.0,
+    turn_out_fraction: float = param(0.9, lo=0.05, hi=1.0,
                                      doc="state: fraction of the tightest turn the approach plans")
     trim_ki: float = param(0.1, lo=0.0, hi=20.0, doc="state: rad per m s of trim integral")
     trim_band_m: float = param(0.02, lo=0.0, hi=1.0,
@@ -505,6 +509,8 @@ class SteeringConfig:
     trim_leak_s: float = param(10.0, lo=0.1, hi=1000.0,
                                doc="state: time constant of the trim integral's leak")
     trim_limit_m_s: float = param(0.5, lo=0.0, hi=100.0, doc="state: trim integral clamp, m s")
+    delay_s: float = param(0.05, lo=0.0, hi=0.5,
+                           doc="state: scan to wheels; the law steers the state predicted then")
     second_wall_fraction: float = param(0.8, lo=0.0, hi=1.0,
                                         doc="state: a corner's wall ahead nearer than this x the "
                                             "line's reach is a second wall: steer on ahead_m")

@@ -149,6 +149,8 @@ TABLE: tuple[Row, ...] = (
     Row("speed.max_lateral_accel_mps2",    3.0,       3.0,    "half of a 6 m/s^2 tyre grip"),
     Row("speed.approach_decel_mps2",       1.5,       1.5,    "a quarter of the grip: comfortable"),
     Row("speed.approach_standoff_m",       0.5,       0.5,    "room left ahead of the bumper"),
+    Row("speed.followed_wall_band_m",      0.05,      0.05,
+        "5x the lidar's noise: the followed wall is no obstacle while the state law can land"),
     Row("safety.scan_period_s",            0.025,     0.025,  "a 40 Hz lidar"),
     Row("safety.processing_delay_s",       0.005,     0.005,  "a step is < 0.1 ms; 5 ms: jitter"),
     Row("safety.actuation_delay_s",        0.03,      0.03,   "seed-notes: command to torque"),
@@ -185,12 +187,17 @@ TABLE: tuple[Row, ...] = (
         "start at 0.5 m/s, 0.3 m: 1.1 mm), no tighter a turn for a small error"),
     Row("steering.heading_rate_ratio",     2.0,       2.0,
         "poles at v / l and 2 v / l: a damping ratio of 1.06, no overshoot"),
-    Row("steering.approach_max_deg",       45.0,      45.0,
-        "the steepest approach asked for: the seed's own 45-degree start"),
-    Row("steering.turn_out_fraction",      0.7,       0.7,
-        "the turn out is planned at 70 % of the tightest (1.2 m radius right): room to correct; "
+    Row("steering.approach_max_deg",       55.0,      55.0,
+        "the steepest approach asked for: from the seed's 45-degree start the car turns in "
+        "while it is still slow (the fastest approach from rest does), then out"),
+    Row("steering.turn_out_fraction",      0.9,       0.9,
+        "the turn out is planned at 90 % of the tightest (1.2 m radius right), the rest to "
+        "correct with (0.95 overshot 33-46 mm from some headings, 0.7 landed 10 mm slower); "
         "never tighter than keeps the nose's dip within half the corridor's room (the 0.25 m "
         "convex corner: without that bound the landing swept the cushion, a stop for good)"),
+    Row("steering.delay_s",                0.05,      0.05,
+        "half a scan, processing and actuation (47.5 ms): the law steers the state the car "
+        "will be in when the command acts, so a late turn out does not overshoot"),
     Row("steering.trim_ki",                0.1,       0.1,    "as pid.ki: a steering bias only"),
     Row("steering.trim_band_m",            0.02,      0.02,
         "the trim integrates only within 2 cm of the line: never the approach"),

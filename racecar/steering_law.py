@@ -56,8 +56,9 @@ class StateLaw:
         self._wheelbase_m = wheelbase_m
         self._rear_axle_m = rear_axle_m
         self._max_dt_s = max_dt_s
-        # The curvature the approach plans its turn away from the wall with.
-        self._turn_out_per_m = cfg.turn_out_fraction * math.tan(-self._lo) / wheelbase_m
+        # The tightest curvature away from the wall, and the one the approach plans with.
+        self._tightest_out_per_m = math.tan(-self._lo) / wheelbase_m
+        self._turn_out_per_m = cfg.turn_out_fraction * self._tightest_out_per_m
         self._nose_m = rear_axle_m + front_m
         self._corridor_m = corridor_m
         self._approach_max_rad = math.radians(cfg.approach_max_deg)
@@ -67,6 +68,7 @@ class StateLaw:
     def reset(self) -> None:
         self.integral = 0.0
         self._prev_time_s: float | None = None
+        self._last_rad = 0.0
 
     def lookahead_m(self, speed_mps: float) -> float:
         """l: the outer loop's rate is v / l, at most `max_rate_per_s`."""
@@ -86,6 +88,23 @@ class StateLaw:
             heading, slope = self._approach_max_rad, 0.0
         return -math.copysign(heading, error_m), -slope
 
+    def _room(self, desired_m: float) -> tuple[float, float]:
+        """The room beside the line (m) and the most curvature a turn out onto it may have
+        (1/m): turning out, the nose dips ~nose^2 kappa / 2 past the rear axle's line; keep
+        that within half the room the gate's corridor leaves at the desired distance."""
+        room = max(desired_m - self._corridor_m, 0.0)
+        return room, room / self._nose_m ** 2
+
+    def can_land(self, distance_m: float, angle_rad: float, desired_m: float) -> bool:
+        """Whether the tightest turn out the landing allows, begun now, lands the car parallel
+        on or short of the line: 1 - cos psi <= kappa e for a car heading at the wall (psi < 0).
+        A car parallel to the wall or heading away from it never reaches the line."""
+        if angle_rad >= 0.0:
+            return True
+        rear_error_m = distance_m - desired_m - self._rear_axle_m * math.sin(angle_rad)
+        tightest = min(self._tightest_out_per_m, self._room(desired_m)[1])
+        return 1.0 - math.cos(angle_rad) <= tightest * rear_error_m
+
     def update(self, distance_m: float, angle_rad: float, desired_m: float, speed_mps: float,
                time_s: float) -> float:
         """One step.
@@ -103,23 +122,27 @@ class StateLaw:
         """
         cfg = self._cfg
         error_m = distance_m - desired_m
-        rear_error_m = error_m - self._rear_axle_m * math.sin(angle_rad)
+        # The state when this command reaches the wheels, delay_s from the scan: the last
+        # command's curvature still acts until then.
+        travel_m = abs(speed_mps) * cfg.delay_s
+        heading = angle_rad - travel_m * math.tan(self._last_rad) / self._wheelbase_m
+        rear_error_m = (error_m - self._rear_axle_m * math.sin(angle_rad)
+                        + travel_m * math.sin(0.5 * (angle_rad + heading)))
         lookahead = self.lookahead_m(speed_mps)
-        # Turning out, the nose dips ~nose^2 kappa / 2 past the rear axle's line: keep that
-        # within half the room the gate's corridor leaves at the desired distance.
-        room = max(desired_m - self._corridor_m, 0.0)
-        turn_out = min(self._turn_out_per_m, room / self._nose_m ** 2)
+        room, nose_bound = self._room(desired_m)
+        turn_out = min(self._turn_out_per_m, nose_bound)
         wanted, slope = self.approach_heading(rear_error_m, lookahead, turn_out)
-        curvature = (cfg.heading_rate_ratio / lookahead * (angle_rad - wanted)
-                     - slope * math.sin(angle_rad))
-        if angle_rad <= 0.0 and rear_error_m <= room:
+        curvature = (cfg.heading_rate_ratio / lookahead * (heading - wanted)
+                     - slope * math.sin(heading))
+        if heading <= 0.0 and rear_error_m <= room:
             # Parallel or heading at the wall, and within the room of the line, it turns in no
             # tighter than it plans to turn out: a full-lock turn in to steepen the approach,
             # 0.13 m out and 0.35 m off the wall, was a gate stop (sweep cases 908 and 1859).
             curvature = min(curvature, turn_out)
         self._integrate(error_m, angle_rad, time_s)
         steering = math.atan(self._wheelbase_m * curvature) + cfg.trim_ki * self.integral
-        return min(max(steering, self._lo), self._hi)
+        self._last_rad = min(max(steering, self._lo), self._hi)
+        return self._last_rad
 
     def _integrate(self, error_m: float, angle_rad: float, time_s: float) -> None:
         prev, self._prev_time_s = self._prev_time_s, time_s

@@ -320,32 +320,38 @@ class WallFollower:
                 speed_mps: float | None) -> DriveCommand:
         """The steering law on the fitted wall, the turn limit and the adapted speed."""
         self.searched_m = None
-        steering = self._side * self._toward_wall(points, wall, time_s, speed_mps)
-        if self._wall.limit_turns and steering != 0.0:
-            toward = math.copysign(1.0, steering)
-            steering = toward * min(abs(steering), self._turn_limit(points, toward))
-        return DriveCommand(self._adapted_speed(points, steering), steering)
-
-    def _toward_wall(self, points: ScanPoints, wall: WallEstimate, time_s: float,
-                     speed_mps: float | None) -> float:
-        """The steering law's output: rad toward the wall."""
         desired = self._drive.desired_distance_m
         if self._law is None:
             measured = wall.ahead_m
-            return self._pid.update(measured - desired, measured, time_s)
-        speed = self._drive.speed_mps if speed_mps is None else speed_mps
-        away = self._side * wall.angle_rad
-        distance = wall.distance_m
-        if wall.corner:
-            # A wall ahead nearer than the fitted line reaches the heading is a second wall (an
-            # inside corner): the line, fitted to both, says little of it, the distance
-            # lookahead_m ahead does, and turns into the corner early. A car heading at the
-            # followed wall alone sees the line itself ahead, and keeps its approach.
-            front = points.r[self._cone_mask & points.usable]
-            line_ahead = distance / math.sin(-away) if away < 0.0 else math.inf
-            if median(front) < self._steering.second_wall_fraction * line_ahead:
-                distance = wall.ahead_m
-        return self._law.update(distance, away, desired, speed, time_s)
+            toward_wall = self._pid.update(measured - desired, measured, time_s)
+            landing = None
+        else:
+            speed = self._drive.speed_mps if speed_mps is None else speed_mps
+            away = self._side * wall.angle_rad
+            # A second wall ahead (an inside corner): the line, fitted to both, says little of
+            # it, the distance lookahead_m ahead does, and turns into the corner early.
+            second = self._second_wall(points, wall, away)
+            distance = wall.ahead_m if second else wall.distance_m
+            toward_wall = self._law.update(distance, away, desired, speed, time_s)
+            # The followed wall ahead is no obstacle to slow for while the law can still turn
+            # out onto the line before it; the gate judges the path as ever.
+            landing = (wall if not second and self._law.can_land(distance, away, desired)
+                       else None)
+        steering = self._side * toward_wall
+        if self._wall.limit_turns and steering != 0.0:
+            toward = math.copysign(1.0, steering)
+            steering = toward * min(abs(steering), self._turn_limit(points, toward))
+        return DriveCommand(self._adapted_speed(points, steering, landing), steering)
+
+    def _second_wall(self, points: ScanPoints, wall: WallEstimate, away: float) -> bool:
+        """At a corner, whether the wall ahead is a second wall (an inside corner): nearer than
+        `second_wall_fraction` of where the fitted line reaches the heading. A car heading at
+        the followed wall alone sees the line itself ahead."""
+        if not wall.corner:
+            return False
+        front = points.r[self._cone_mask & points.usable]
+        line_ahead = wall.distance_m / math.sin(-away) if away < 0.0 else math.inf
+        return median(front) < self._steering.second_wall_fraction * line_ahead
 
     def _turn_limit(self, points: ScanPoints, toward: float) -> float:
         """The most steering (rad, >= 0) toward side `toward` (+1 left, -1 right) whose turn
@@ -383,10 +389,14 @@ class WallFollower:
         curvature = 2.0 * float((gap / (px * px + gap * (gap + 2.0 * w) + 1e-12)).min())
         return math.atan(self._wheelbase_m * curvature)
 
-    def _adapted_speed(self, points: ScanPoints, steering_rad: float) -> float:
+    def _adapted_speed(self, points: ScanPoints, steering_rad: float,
+                       landing: WallEstimate | None = None) -> float:
         """drive.speed_mps, lowered for the turn's lateral acceleration and the free way ahead.
 
-        Never below `min_speed_mps` (unless the cruise speed is): stopping is the gate's job.
+        `landing`, when given, is the followed wall the steering law will turn out onto the
+        line before: its points (within `followed_wall_band_m` of the fitted line, or beyond
+        it) are not in the way. Never below `min_speed_mps` (unless the cruise speed is):
+        stopping is the gate's job.
         """
         cruise = self._drive.speed_mps
         cfg = self._speed
@@ -398,6 +408,12 @@ class WallFollower:
             limit = min(limit, math.sqrt(cfg.max_lateral_accel_mps2 / curvature))
         self._refresh_masks(points)
         ahead = (np.abs(points.y) <= self._corridor_m) & self._forward_mask
+        if landing is not None:
+            # The wall's normal, from the lidar toward it, for the side it is on.
+            nx = -self._side * math.sin(landing.angle_rad)
+            ny = self._side * math.cos(landing.angle_rad)
+            beyond = landing.distance_m - cfg.followed_wall_band_m
+            ahead &= ~(points.x * nx + points.y * ny >= beyond)
         nearest = float(np.minimum.reduce(points.x, where=ahead, initial=math.inf))
         if nearest < math.inf:
             free = nearest - self._front_m - cfg.approach_standoff_m

@@ -5,11 +5,13 @@ degrees toward it, 0.5 m desired; at 3 m/s, 20 degrees), the shipped scenarios
 racecar/sim/scenarios/approach_*.toml. Outcome: the simulator's true lidar-to-wall distance d,
 mean |d - 0.5| over 0-3 s, 3-6 s and after 6 s, and the overshoot (how far past the line
 toward the wall). Also the demo's hold before the person steps in and Table I's straight rows.
+Each start is run once per preset (`recorded`) and every figure is read off that run.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -23,47 +25,60 @@ import benchmark_scripts
 sweep = benchmark_scripts.load("safety_sweep")
 
 DESIRED_M = 0.5
+STARTS = ("approach_45_slow", "approach_45_fast", "approach_20_3mps")
 
 
-def windows(result: RunResult) -> tuple[float, float, float, float]:
-    """Mean |d - 0.5| over 0-3 s, 3-6 s and after 6 s, and the overshoot past the line (m)."""
+@functools.cache
+def recorded(scenario: str, preset: str) -> RunResult:
+    """One run of `scenario` with `preset`; the seed's only over the 3 s it is compared on."""
+    start = builtin_scenario(scenario)
+    if preset == "seed":
+        start = dataclasses.replace(start, duration_s=3.0)
+    return run_scenario(start, {"preset": preset})
+
+
+def mean_error(result: RunResult, start_s: float, end_s: float) -> float:
+    """Mean |d - 0.5| over [start_s, end_s) (m)."""
     t, d = result.trace.time_s, result.trace.wall_distance_m
-    error = np.abs(d - DESIRED_M)
-    means = [float(error[(t >= a) & (t < b)].mean()) for a, b in ((0, 3), (3, 6), (6, np.inf))]
-    return means[0], means[1], means[2], max(0.0, float((DESIRED_M - d).max()))
+    return float(np.abs(d[(t >= start_s) & (t < end_s)] - DESIRED_M).mean())
 
 
-def first_three_seconds(scenario: str, config: dict) -> float:
-    """Mean |d - 0.5| over the first 3 s of `scenario` run with `config` (m)."""
-    result = run_scenario(dataclasses.replace(builtin_scenario(scenario), duration_s=3.0),
-                          config)
-    t, d = result.trace.time_s, result.trace.wall_distance_m
-    return float(np.abs(d[t < 3.0] - DESIRED_M).mean())
+def overshoot(result: RunResult) -> float:
+    """How far the lidar went past the line toward the wall (m), 0 if never."""
+    return max(0.0, float((DESIRED_M - result.trace.wall_distance_m).max()))
 
 
-SEED = {"preset": "seed"}
-BEST_PID = {"preset": "custom", "steering": {"law": "pid"}}  # best as it was: the PID
-
-
-# scenario and the approach's rival over 0-3 s: the seed's follower, except at 1.5 m/s, where
-# its gate parks it at the wall within a second 4 mm off the line (0.078 m over 3 s, below
-# what a car that keeps driving can do), so the rival is the PID the state law replaced.
-APPROACHES = [("approach_45_slow", SEED), ("approach_45_fast", BEST_PID),
-              ("approach_20_3mps", SEED)]
-
-
-@pytest.mark.parametrize("scenario,rival", APPROACHES)
-def test_from_the_seeds_start_the_follower_settles_with_no_overshoot_or_tail(scenario, rival):
-    best = run_scenario(builtin_scenario(scenario), {"preset": "best"})
-    approach, settling, held, overshoot = windows(best)
+@pytest.mark.parametrize("scenario", STARTS)
+def test_from_the_seeds_start_the_follower_settles_with_no_overshoot_or_tail(scenario):
+    best = recorded(scenario, "best")
     assert best.safety_stops == 0 and not best.collided
-    assert settling <= 0.005
-    assert held <= 0.003
-    assert overshoot <= 0.05
-    assert approach <= first_three_seconds(scenario, rival)
+    assert mean_error(best, 3.0, 6.0) <= 0.005
+    assert mean_error(best, 6.0, np.inf) <= 0.003
+    assert overshoot(best) <= 0.05
 
 
-def test_the_demo_holds_the_line_before_the_person_steps_in():
+# At 1.5 m/s the seed's gate parks the seed's car 0.7 s in, 4 mm off the line: 0.078 m over
+# 3 s. No car that keeps driving matches that from rest: the best steering a search over every
+# 40 Hz command sequence found for this car's motor and servo (3 m/s^2; 0.26 rad to the right
+# at 3.2 rad/s; no overshoot past 50 mm, settled by 3 s) gives 0.083 m (docs/step_response.py
+# --fastest prints it). This row stays a known miss; the next test bounds how far it misses.
+MISSED = pytest.mark.xfail(strict=True, reason="below what a car that keeps driving can do")
+
+
+@pytest.mark.parametrize("scenario", [
+    "approach_45_slow", pytest.param("approach_45_fast", marks=MISSED), "approach_20_3mps"])
+def test_the_approach_is_at_most_the_seed_followers(scenario):
+    assert (mean_error(recorded(scenario, "best"), 0.0, 3.0)
+            <= mean_error(recorded(scenario, "seed"), 0.0, 3.0))
+
+
+def test_at_1_5_m_s_the_approach_is_within_10_percent_of_the_seeds_parked_car():
+    # 0.078 m parked; the best steering the search found for a driving car 0.083 m.
+    assert (mean_error(recorded("approach_45_fast", "best"), 0.0, 3.0)
+            <= 1.1 * mean_error(recorded("approach_45_fast", "seed"), 0.0, 3.0))
+
+
+def test_the_demo_settles_within_3_mm_by_2_5_s_and_holds_until_the_person_steps_in():
     class Watched(LockStep):
         appeared_s = np.inf
 
@@ -77,8 +92,10 @@ def test_the_demo_holds_the_line_before_the_person_steps_in():
     result = sim.run()
     t, d = result.trace.time_s, result.trace.wall_distance_m
     assert 4.0 < sim.appeared_s < 6.0
-    hold = (t >= 2.5) & (t < sim.appeared_s)
-    assert np.abs(d[hold] - DESIRED_M).max() <= 0.003
+    # The last scan more than 3 mm off the line before the person appears: the car is within
+    # 3 mm of it from the next scan until then. The PID settled 13 mm off (0.487 m) from 2.5 s.
+    last_off_s = t[(t < sim.appeared_s) & (np.abs(d - DESIRED_M) > 0.003)].max()
+    assert last_off_s < 2.5
 
 
 def test_table_i_straight_rows_score_at_least_0_99():

@@ -391,21 +391,23 @@ def test_the_turn_limit_never_forces_a_turn_away():
 # -- the state law (racecar.steering_law) --------------------------------------------------------
 
 
-def state_law(desired_m: float = 0.5):
-    config = parse_config({"preset": "best", "drive": {"desired_distance_m": desired_m}})
+def state_law(desired_m: float = 0.5, delay_s: float = 0.0):
+    """best's state law; with no delay to predict over unless given one."""
+    config = parse_config({"preset": "custom", "drive": {"desired_distance_m": desired_m},
+                           "steering": {"delay_s": delay_s}})
     return StateLaw(config.steering, STEERING, config.car.wheelbase_m, config.car.rear_axle_m,
                     config.pid.max_dt_s, config.car.front_m, gate_footprint(config).half_width_m)
 
 
 def test_state_law_steps_worked_by_hand():
     law = state_law()  # wheelbase 0.325, lidar 0.27 ahead of the axle, l = max(0.3, v / 3)
-    turn_out = 0.7 * math.tan(0.2634) / 0.325  # 70 % of the tightest curvature away (right)
+    turn_out = 0.9 * math.tan(0.2634) / 0.325  # 90 % of the tightest curvature away (right)
     # On the line and parallel: straight on.
     assert law.update(0.5, 0.0, 0.5, 1.5, 0.0) == 0.0
     # 2 cm too far, parallel, at 1.5 m/s: l = 0.5, psi_d = -0.02 / 0.5 (the line's part),
     # kappa = 2 / 0.5 x 0.04 = 0.16, steering atan(0.325 x 0.16) toward the wall.
     assert law.update(0.52, 0.0, 0.5, 1.5, 1.0) == pytest.approx(math.atan(0.325 * 0.16))
-    # 1 m too far: the approach is capped at 45 degrees, and the steering at the servo's limit.
+    # 1 m too far: the approach is capped at 55 degrees, and the steering at the servo's limit.
     assert law.update(1.5, 0.0, 0.5, 1.5, 2.0) == pytest.approx(0.3135)
     # On the turn-out curve (rear axle 0.3 m out, heading at the wall at acos(1 - 0.3 kappa_c)):
     # turning out at exactly kappa_c, all of it the fed-forward rate of psi_d.
@@ -417,7 +419,7 @@ def test_state_law_steps_worked_by_hand():
 def test_state_law_turns_out_gently_where_the_cushion_leaves_little_room():
     # A wall followed at 0.25 m: the gate's corridor is 0.14 + 0.4 x (0.25 - 0.14) = 0.184 m,
     # 0.066 m of room; the bumper, 0.48 m ahead of the axle, dips ~0.48^2 kappa / 2 turning out,
-    # so the turn out is planned at 0.066 / 0.48^2 (half the room), not 70 % of the tightest.
+    # so the turn out is planned at 0.066 / 0.48^2 (half the room), not 90 % of the tightest.
     law = state_law(0.25)
     gentle = 0.066 / 0.48 ** 2
     psi = math.acos(1.0 - gentle * 0.3)
@@ -433,6 +435,7 @@ def test_state_law_places_the_poles_at_v_over_l_and_twice_that(speed):
 
     def rates(state):
         e, psi = state
+        law.reset()
         u = law.update(0.5 + e + 0.27 * math.sin(psi), psi, 0.5, speed, 0.0)
         return np.array([speed * math.sin(psi), -speed * math.tan(u) / 0.325])
 
@@ -460,3 +463,46 @@ def test_the_trim_integrates_only_near_the_line_and_leaks():
     for i in range(400):  # 10 s on the line: what it held leaks away with trim_leak_s (10 s)
         law.update(0.5, 0.0, 0.5, 1.0, 11.0 + 0.025 * i)
     assert law.integral == pytest.approx(held * math.exp(-10.0 / 10.0), rel=0.01)
+
+
+def test_the_state_law_steers_the_state_it_predicts_for_when_the_command_acts():
+    # Heading 20 degrees at the wall, rear axle 0.15 m out, at 1.5 m/s: too steep to land, it
+    # turns out at full lock (-0.2634 rad). delay_s (0.05 s) later the car has gone 0.075 m
+    # along that arc; the next scan's answer is the one for the state it will then be in,
+    # less than full lock (the state as measured would still ask for full lock).
+    delayed, undelayed = state_law(delay_s=0.05), state_law()
+    psi = -math.radians(20.0)
+    lidar = 0.5 + 0.15 + 0.27 * math.sin(psi)
+    assert delayed.update(lidar, psi, 0.5, 1.5, 0.0) == pytest.approx(-0.2634)
+    turned = psi + 0.075 * math.tan(0.2634) / 0.325
+    rear = 0.15 + 0.075 * math.sin(0.5 * (psi + turned))
+    expected = undelayed.update(0.5 + rear + 0.27 * math.sin(turned), turned, 0.5, 1.5, 0.0)
+    assert -0.25 < expected < 0.0
+    assert state_law().update(lidar, psi, 0.5, 1.5, 0.0) == pytest.approx(-0.2634)
+    assert delayed.update(lidar, psi, 0.5, 1.5, 0.025) == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_state_law_can_land_while_its_tightest_turn_out_reaches_the_line_parallel():
+    law = state_law()  # tightest out: tan(0.2634) / 0.325 = 0.829 / m (the nose allows 1.17)
+    tightest = math.tan(0.2634) / 0.325
+    psi = math.radians(45.0)
+    needed = (1.0 - math.cos(psi)) / tightest  # 0.353 m of rear-axle error to turn out in
+    lidar = 0.5 + 0.27 * math.sin(-psi)  # the lidar's distance with the rear axle on the line
+    assert law.can_land(lidar + needed + 0.01, -psi, 0.5)
+    assert not law.can_land(lidar + needed - 0.01, -psi, 0.5)
+    assert law.can_land(0.45, 0.0, 0.5) and law.can_land(0.45, 0.2, 0.5)  # never reaches it
+
+
+def test_best_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
+    # Heading 45 degrees at a left wall 0.8 m away (the wall crosses the heading 1.13 m ahead):
+    # a car that can still turn out onto the line keeps 1.5 m/s; one 0.58 m away cannot, and
+    # slows for the wall ahead as for any obstacle; so does the PID, which plans no landing.
+    def speed(distance_m: float, law: str = "state") -> float:
+        scan = points_of(world_scan([wall(distance_m, -math.radians(45.0)),
+                                     wall(2.0, 0.0, left=False)]))
+        return follower("custom", drive={"speed_mps": 1.5}, steering={"law": law}).step(
+            scan, 0.0, False).speed_mps
+
+    assert speed(0.8) == 1.5
+    assert speed(0.58) < 1.0
+    assert speed(0.8, "pid") < 1.0
