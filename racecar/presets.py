@@ -177,8 +177,8 @@ TABLE: tuple[Row, ...] = (
         "(1.1 rad/s at 0.5 m/s), and its integral stores the approach. The state law places "
         "them at every speed, heads at the wall and turns out at the last moment. From 1.0 m, "
         "45 degrees toward the wall, mean |error| 0-3 / 3-6 / 6-8 s at 0.5 m/s 267 / 67 / 30 "
-        "mm -> 166 / 1.0 / 0.3 mm, at 1.5 m/s 159 / 10 / 7.5 -> 125 / 0.5 / 0.3 mm; Table I "
-        "straight 0.982-0.989 -> 0.990-0.995, corners 0.985 / 0.968 -> 0.988 / 0.970"),
+        "mm -> 148 / 0.4 / 0.3 mm, at 1.5 m/s 159 / 10 / 7.5 -> 85 / 0.4 / 0.3 mm; Table I "
+        "straight 0.982-0.989 -> 0.990-0.995, corners 0.985 / 0.968 -> 0.988 / 0.971"),
     Row("steering.max_rate_per_s",         3.0,       3.0,
         "the distance loop's pole at speed, its heading loop's at 2x: at 6 rad/s ~55 ms of "
         "delay (half a scan, processing, actuation) costs only ~20 degrees of phase"),

@@ -15,7 +15,13 @@ the curvature toward the wall (tan(steering) / wheelbase). The law is a cascade:
   wall at the desired distance (a wall followed at 0.25 m); parallel to the wall or heading at
   it, within that room of the line, the car turns in no tighter than kappa_c either;
 - the inner loop turns the heading onto psi_d at rate v k (k = `heading_rate_ratio` / l), with
-  psi_d's own rate fed forward: kappa = k (psi - psi_d) - psi_d'(e) sin psi.
+  psi_d's own rate fed forward: kappa = k (psi - psi_d) - psi_d'(e) sin psi;
+- both act on the state predicted for when the command reaches the wheels, `delay_s` after
+  the scan: e and psi moved on along the arc of the last command (a turn out begun at the last
+  moment is otherwise begun late, and overshoots).
+
+`can_land` says whether the tightest turn out the landing allows, begun now, still lands on or
+short of the line: while it does, the followed wall ahead is no obstacle for the speed.
 
 Near the line the two poles are v / l and v k: real, a damping ratio of about 1.06 for a ratio
 of 2, and both scale with v at a fixed l. So l is scheduled on the measured speed,

@@ -17,7 +17,8 @@ Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by
   turning circle, keeps `turn_clearance_m` beyond the gate's side cushion from every point
   beside the car (a convex corner, a wall followed closely), so the follower never asks for
   an arc the gate must refuse;
-- the speed: constant, or adapted to the turn and the free distance ahead;
+- the speed: constant, or adapted to the turn and the free distance ahead (the followed wall
+  is not in the way while the state law can still turn out onto the line before it);
 - a lost wall (no fit: the wall ended, the room opened out): the heading held at
   `lost_wall_speed_mps` for `lost_wall_m`, looking for the wall again, then a stop whose reason
   says how far it searched (0 m: the seed's stop at once). Only beams with a range are wall
