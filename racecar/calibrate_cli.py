@@ -39,7 +39,7 @@ from typing import Any
 from drivers import port_lock
 from drivers.types import Scan, Telemetry
 from racecar import config_edit
-from racecar.calibrate import DEFAULT_MAX_SPEED_MPS, PHASES, Calibration, Estimate
+from racecar.calibrate import DEFAULT_MAX_SPEED_MPS, PHASES, Calibration, Estimate, drive_config
 from racecar.command import DriveCommand
 from racecar.config import default_config_path, load_config
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     calibration = Calibration(config, phases, args.max_speed)
     try:
         with car_lock("racecar calibrate", config):
-            asyncio.run(Daemon(config, path, director=_Director(calibration)).run())
+            asyncio.run(Daemon(drive_config(config, phases), path,
+                               director=_Director(calibration)).run())
     except port_lock.CarBusyError as err:
         print(f"racecar calibrate: {err}", file=sys.stderr)
         return EXIT_FAILURE
@@ -174,7 +175,7 @@ def _columns(rows: Sequence[Sequence[str]]) -> str:
 def snippet(estimates: Sequence[Estimate]) -> str:
     """The measured values as TOML, section by section, for a person to paste."""
     lines: list[str] = []
-    for section in ("actuation", "safety"):
+    for section in ("car", "actuation", "safety"):
         keys = [e for e in estimates if e.key.startswith(section + ".")]
         if not keys:
             continue
@@ -242,7 +243,8 @@ def true_values(sim: Any, brake_times_s: Sequence[float]) -> dict[str, float]:
     waits = [next(b for b in brakes if b >= t) - t for t in brake_times_s
              if any(b >= t for b in brakes)]
     transport = sum(waits) / len(waits) if waits else 0.0
-    return {"actuation.speed_to_erpm_gain": act.speed_to_erpm_gain,
+    return {"car.max_steering_deg": math.degrees(vehicle.max_steering_rad),
+            "actuation.speed_to_erpm_gain": act.speed_to_erpm_gain,
             "actuation.duty_per_mps": act.duty_per_mps,
             "actuation.steering_to_servo_gain": act.steering_to_servo_gain,
             "actuation.steering_to_servo_offset": act.steering_to_servo_offset,

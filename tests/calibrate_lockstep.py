@@ -1,7 +1,8 @@
 """The calibration procedure against the lock-step simulator: no daemon, no real time.
 
 `calibrate_lockstep(scenario, base)` steps `racecar.calibrate.Calibration` on every simulated
-scan, passes its drive requests through the daemon's own `Pipeline` (and so the gate) and its
+scan, passes its drive requests through the daemon's own `Pipeline` (and so the gate, on
+`drive_config` as the daemon is) and its
 brakes as the daemon's stop, and gives the true car the result (`wheel_command`), as
 `racecar.sim.runner.LockStep` does for the wall follower. The fits see what they would on the
 car, minus the real-time jitter HIL adds.
@@ -13,7 +14,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from racecar.calibrate import Calibration
+from racecar.calibrate import PHASES, Calibration, drive_config
 from racecar.command import DriveCommand
 from racecar.pipeline import Pipeline
 from racecar.sim.runner import Simulation
@@ -26,7 +27,7 @@ def calibrate_lockstep(scenario: Scenario, base: Mapping[str, Any],
     config = scenario.config(base)
     sim = Simulation(scenario, config)
     cal = Calibration(config, **options)
-    pipeline = Pipeline(config)
+    pipeline = Pipeline(drive_config(config, options.get("phases", PHASES)))
     period = sim.lidar.params.scan_period_s
     delay = scenario.sim.processing_delay_s
     written: DriveCommand | None = None

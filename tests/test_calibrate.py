@@ -9,18 +9,21 @@ make Table II's runs at 1 to 3 m/s stop where the gate predicted, and the config
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import io
 import json
-import shutil
-import subprocess
-import sys
+import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from calibrate_lockstep import calibrate_lockstep
+from drivers.port_lock import LOCK_DIR_ENV
+from racecar.cli import main
 from racecar.config_edit import edited_text
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import merge_tables, parse_scenario
@@ -36,7 +39,8 @@ TRUE_CAR = LANE["vehicle"]
 def truth(processing_delay_s: float) -> dict[str, float]:
     """The true car's value of each key; the delay from the command's step to the braking is
     the vehicle's plus the step's own (`[sim] processing_delay_s` in lock-step mode)."""
-    return {"actuation.speed_to_erpm_gain": TRUE_CAR["speed_to_erpm_gain"],
+    return {"car.max_steering_deg": math.degrees(TRUE_CAR["max_steering_rad"]),
+            "actuation.speed_to_erpm_gain": TRUE_CAR["speed_to_erpm_gain"],
             "actuation.duty_per_mps": TRUE_CAR["duty_per_mps"],
             "actuation.steering_to_servo_gain": TRUE_CAR["steering_to_servo_gain"],
             "actuation.steering_to_servo_offset": TRUE_CAR["steering_to_servo_offset"],
@@ -47,14 +51,15 @@ def truth(processing_delay_s: float) -> dict[str, float]:
 
 def assert_recovered(measured: dict[str, float], true: dict[str, float]) -> None:
     """The issue's bounds: ERPM gain 2 %, servo offset 0.01, servo gain 5 %, braking 10 %,
-    delay 10 ms; and ours: duty 2 %, acceleration -10 to +25 % (the larger of the car's and the
-    wheels' is taken, the gate's safe side)."""
+    delay 10 ms; and ours: duty 2 %, the steering limit 3 %, acceleration -10 to +15 % (where
+    the car's and the wheels' disagree the larger is taken, the gate's safe side)."""
     for key, low, high, relative in (("actuation.speed_to_erpm_gain", -0.02, 0.02, True),
                                      ("actuation.duty_per_mps", -0.02, 0.02, True),
                                      ("actuation.steering_to_servo_offset", -0.01, 0.01, False),
                                      ("actuation.steering_to_servo_gain", -0.05, 0.05, True),
+                                     ("car.max_steering_deg", -0.03, 0.03, True),
                                      ("safety.brake_decel_mps2", -0.10, 0.10, True),
-                                     ("safety.max_accel_mps2", -0.10, 0.25, True),
+                                     ("safety.max_accel_mps2", -0.10, 0.15, True),
                                      ("safety.actuation_delay_s", -0.010, 0.010, False)):
         error = measured[key] - true[key]
         if relative:
@@ -68,11 +73,22 @@ def test_lockstep_calibration_recovers_the_true_car() -> None:
     cal, sim = calibrate_lockstep(scenario, BASE)
     assert (cal.outcome, cal.failed) == ("done", False)
     estimates = {e.key: e for e in cal.estimates()}
-    assert len(estimates) == 7 and all(e.samples >= 5 and e.uncertainty >= 0
+    assert len(estimates) == 8 and all(e.samples >= 5 and e.uncertainty >= 0
                                        for e in estimates.values())
     assert_recovered({k: e.measured for k, e in estimates.items()},
                      truth(scenario.sim.processing_delay_s))
     assert not sim.collided and sim.clearance_m > 0.1
+
+
+def test_wheels_that_turn_past_the_servo_give_no_steering_limit() -> None:
+    """A true car whose wheels would turn 0.4 rad, further than either end of the servo's
+    range takes them: the locks follow the servo's line, so no limit is reported (the servo's
+    range is the limit, and the config has it already); the servo's line is still measured."""
+    free_wheels = merge_tables(LANE, {"vehicle": {"max_steering_rad": 0.4}})
+    cal, _ = calibrate_lockstep(parse_scenario(free_wheels), BASE, phases=("steering",))
+    keys = {e.key for e in cal.estimates()}
+    assert cal.outcome == "done" and keys == {"actuation.steering_to_servo_gain",
+                                              "actuation.steering_to_servo_offset"}
 
 
 def test_a_lane_too_short_is_refused_before_moving() -> None:
@@ -112,11 +128,12 @@ def test_a_gate_stop_ends_the_calibration_braked_with_what_was_measured() -> Non
     assert not sim.collided and abs(sim.vehicle.state.speed_mps) < 0.05
 
 
-def table_ii_ends(config: dict[str, Any], lo_mps: float = 1.0) -> list[tuple[float, int, float, bool]]:
-    """Table II's rows from `lo_mps` to 3 m/s (best preset, one trial) driven by the true car."""
+def table_ii_ends(config: dict[str, Any], lo_mps: float = 1.0,
+                  hi_mps: float = 3.0) -> list[tuple[float, int, float, bool]]:
+    """Table II's rows from `lo_mps` to `hi_mps` (best preset, one trial) driven by the true car."""
     rows = []
     for job in suite_jobs(1):
-        if job.table == "II" and job.preset == "best" and lo_mps <= job.params["speed_mps"] <= 3.0:
+        if job.table == "II" and job.preset == "best" and lo_mps <= job.params["speed_mps"] <= hi_mps:
             scenario = parse_scenario(merge_tables(job.scenario, {"vehicle": TRUE_CAR}))
             result = run_scenario(scenario, config)
             rows.append((job.params["speed_mps"], int(job.params["angle_deg"]),
@@ -128,53 +145,89 @@ def in_band(rows: list[tuple[float, int, float, bool]]) -> bool:
     return all(not hit and 0.10 <= end <= 0.50 for _, _, end, hit in rows)
 
 
-def test_hil_calibration_recovers_the_car_and_table_ii_stops_where_predicted(tmp_path: Path) -> None:
-    """`racecar calibrate --sim --write` (the daemon calibrating through the emulated devices,
-    in real time, then the measured values written into a copy of config.toml). Then Table II
-    with the true car: with the written config every row at 1 to 3 m/s ends 0.10 to 0.50 m
-    from the wall; with the config as shipped it does not."""
-    config = tmp_path / "config.toml"
-    runs = tmp_path / "runs"
+@dataclass(frozen=True)
+class HilCalibration:
+    """One `racecar calibrate --sim --write --json` run, shared by the tests below."""
+
+    values: dict[str, dict[str, Any]]
+    original: str  # the config file before --write
+    written: str  # after
+    runs: Path  # the [log] folder the calibrating daemon recorded into
+
+
+@pytest.fixture(scope="module")
+def hil_calibration(tmp_path_factory: pytest.TempPathFactory) -> HilCalibration:
+    """`racecar calibrate --sim --write --json` (the daemon calibrating through the emulated
+    devices, in real time, then the measured values written into a copy of config.toml),
+    run once in this process as the command line runs it."""
+    tmp = tmp_path_factory.mktemp("hil")
+    config = tmp / "config.toml"
+    runs = tmp / "runs"
     config.write_text(edited_text((REPO / "config.toml").read_text(),
                                   {"log.enabled": True, "log.folder": str(runs)}))
     original = config.read_text()
-    result = subprocess.run([sys.executable, "-m", "racecar", "calibrate", "--sim", str(LANE_PATH),
-                             "--config", str(config), "--write", "--json"],
-                            capture_output=True, text=True, timeout=120, cwd=REPO)
-    assert result.returncode == 0, result.stderr[-3000:]
-    values = json.loads(result.stdout)
+    out, err = io.StringIO(), io.StringIO()
+    # Module-scoped: before conftest's per-test lock directory, so it takes its own.
+    with pytest.MonkeyPatch.context() as env, contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(err):
+        env.setenv(LOCK_DIR_ENV, str(tmp / "lock"))
+        code = main(["calibrate", "--sim", str(LANE_PATH), "--config", str(config), "--write",
+                     "--json"])
+    assert code == 0, err.getvalue()[-3000:]
+    return HilCalibration(json.loads(out.getvalue()), original, config.read_text(), runs)
+
+
+def test_hil_calibration_recovers_the_true_car(hil_calibration: HilCalibration) -> None:
+    """Every key with its old value, measurement, uncertainty, samples and the true value;
+    each within the issue's bounds of the truth."""
+    values = hil_calibration.values
     assert set(values) == set(truth(0.0))
     for key, value in values.items():
         assert set(value) >= {"before", "measured", "uncertainty", "samples", "true"}
         section, name = key.split(".")
         assert value["before"] == BASE[section][name]
     # The true delay is the vehicle's plus how long this machine took to carry the daemon's
-    # brakes to the emulated VESC (about 2 ms here), which `--sim` measures and reports.
+    # brakes to the emulated VESC (a few ms here), which `--sim` measures and reports.
     true = {k: v["true"] for k, v in values.items()}
     assert true == {**truth(0.0), "safety.actuation_delay_s": true["safety.actuation_delay_s"]}
     assert 0.0 <= true["safety.actuation_delay_s"] - TRUE_CAR["actuation_delay_s"] < 0.05
     assert_recovered({k: v["measured"] for k, v in values.items()}, true)
-    written = config.read_text()
-    changed = [d for d in difflib.unified_diff(original.splitlines(), written.splitlines(),
+
+
+def test_hil_write_changes_only_the_measured_lines(hil_calibration: HilCalibration) -> None:
+    """`--write`: the diff of the config file is the measured keys' lines, nothing else (every
+    comment stays)."""
+    cal = hil_calibration
+    changed = [d for d in difflib.unified_diff(cal.original.splitlines(), cal.written.splitlines(),
                                                lineterm="", n=0)
                if d[:1] in "+-" and d[:3] not in ("---", "+++")]
+    names = {k.split(".")[1] for k in cal.values}
     assert sorted(changed) == sorted(
-        [f"-{line}" for line in original.splitlines()
-         if line.split(" = ")[0] in {k.split(".")[1] for k in values}]
-        + [f"+{k.split('.')[1]} = {v['measured']!r}" for k, v in values.items()])
-    # The daemon recorded the calibration like any run: `racecar report` reads it.
-    (run_file,) = runs.glob("*.mcap")
-    report = subprocess.run([sys.executable, "-m", "racecar", "report", str(run_file), "--json"],
-                            capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert report.returncode == 0, report.stderr
-    summary = json.loads(report.stdout)
+        [f"-{line}" for line in cal.original.splitlines() if line.split(" = ")[0] in names]
+        + [f"+{k.split('.')[1]} = {v['measured']!r}" for k, v in cal.values.items()])
+
+
+def test_hil_calibration_is_recorded_for_racecar_report(hil_calibration: HilCalibration) -> None:
+    """The daemon recorded the calibration like any run: `racecar report` reads it, with the
+    brakes of the runs among its stops."""
+    (run_file,) = hil_calibration.runs.glob("*.mcap")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["report", str(run_file), "--json"]) == 0
+    summary = json.loads(out.getvalue())
     summary = summary[0] if isinstance(summary, list) else summary
     assert summary["stops"] >= 1 and summary["scan_rate"]
-    calibrated = tomllib.loads(written)
+
+
+def test_table_ii_stops_where_predicted_with_the_hil_values(hil_calibration: HilCalibration) -> None:
+    """Table II with the true car: with the written config every row at 1 to 3 m/s ends 0.10
+    to 0.50 m from the wall; with the config as shipped it does not."""
+    calibrated = tomllib.loads(hil_calibration.written)
     calibrated["log"]["enabled"] = False
     # The config's values fail at 2.5 m/s (0.03 m from the wall; 1 and 1.5 m/s are in the band
-    # but for +80 degrees, where the car's servo offset turns it away): those rows suffice.
-    with_config, with_measured = table_ii_ends(BASE, lo_mps=2.5), table_ii_ends(calibrated)
+    # but for +80 degrees, where the car's servo offset turns it away): that row suffices.
+    with_config = table_ii_ends(BASE, lo_mps=2.5, hi_mps=2.5)
+    with_measured = table_ii_ends(calibrated)
     print("config's values:  ", [(v, a, round(e, 3), hit) for v, a, e, hit in with_config])
     print("measured values:  ", [(v, a, round(e, 3), hit) for v, a, e, hit in with_measured])
     assert len(with_measured) == 15 and in_band(with_measured)
@@ -182,10 +235,11 @@ def test_hil_calibration_recovers_the_car_and_table_ii_stops_where_predicted(tmp
 
 
 def test_only_rejects_an_unknown_part() -> None:
-    result = subprocess.run([sys.executable, "-m", "racecar", "calibrate", "--only", "speed,yaw"],
-                            capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert "--only 'speed,yaw'" in result.stderr
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["calibrate", "--only", "speed,yaw"])
+    assert code == 2 and err.getvalue().count("\n") == 1
+    assert "--only 'speed,yaw'" in err.getvalue()
 
 
 def test_ctrl_c_ends_it_braked_with_what_was_measured(tmp_path: Path) -> None:
