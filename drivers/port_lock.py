@@ -8,7 +8,8 @@ never happen. Two locks make sure of it:
   open their ports so; `is_busy(err)` recognises that failure in a driver's error.
 - The car: `CarLock` holds `flock` on `car.lock` in the lock directory for as long as the
   process drives or talks to the car (`racecar run`, `check`, `calibrate`), and writes its
-  command, pid and ports into it, so a refusal names the holder in one line. A `socket://`
+  command, pid and ports into it, so a refusal names the holder in one line (`set_ports`
+  rewrites them when a reload moves a device). A `socket://`
   lidar has no tty to lock; the car lock covers it.
 
 The lock directory is `$RACECAR_LOCK_DIR` if set (the tests use a temporary one), else
@@ -98,6 +99,11 @@ class CarLock:
             os.close(fd)
             raise CarBusyError(self._refusal(holder)) from None
         self._fd = fd
+        self._write_holder()
+
+    def set_ports(self, ports: Mapping[str, str]) -> None:
+        """The devices changed (a reload moved a port): the holder's line names the new ones."""
+        self.ports = dict(ports)
         self._write_holder()
 
     def release(self) -> None:

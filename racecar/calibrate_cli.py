@@ -107,9 +107,9 @@ def run(args: argparse.Namespace) -> int:
 
     calibration = Calibration(config, phases, args.max_speed)
     try:
-        with car_lock("racecar calibrate", config):
+        with car_lock("racecar calibrate", config) as lock:
             asyncio.run(Daemon(drive_config(config, phases), path,
-                               director=_Director(calibration)).run())
+                               director=_Director(calibration), lock=lock).run())
     except port_lock.CarBusyError as err:
         print(f"racecar calibrate: {err}", file=sys.stderr)
         return EXIT_FAILURE

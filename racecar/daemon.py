@@ -69,8 +69,10 @@ class Daemon:
     """The running car. `run()` returns the process's exit code."""
 
     def __init__(self, config: Config, config_path: Path | None,
-                 notifier: Notifier | None = None, director: Director | None = None) -> None:
+                 notifier: Notifier | None = None, director: Director | None = None,
+                 lock: port_lock.CarLock | None = None) -> None:
         self._config = config
+        self._lock = lock  # the car's lock: a reload that moves a port renames it there
         # In place of the joystick: what to drive, decided per scan (`racecar calibrate`).
         self._director = director
         self._directed = Decision(Mode.STOP, reason="starting")
@@ -258,6 +260,8 @@ class Daemon:
             self._notify.reloaded(f"reload rejected: {err}")
             return
         old, self._config = self._config, new
+        if self._lock is not None:
+            self._lock.set_ports(device_ports(new))
         # Swapped between two scans (this runs in the loop, as scans do), and whole.
         self._supervisor = Supervisor(new.daemon, self._supervisor_period(),
                                       "config reloaded: re-arming on healthy scans")
@@ -544,8 +548,8 @@ def run(args: Any) -> int:
     if path is None:
         _LOGGER.warning("no config file found: running on built-in defaults")
     try:
-        with car_lock("racecar run", config):
-            return asyncio.run(Daemon(config, path).run())
+        with car_lock("racecar run", config) as lock:
+            return asyncio.run(Daemon(config, path, lock=lock).run())
     except port_lock.CarBusyError as err:
         _LOGGER.error("%s", err)
         return EXIT_FAILURE
@@ -553,4 +557,9 @@ def run(args: Any) -> int:
 
 def car_lock(command: str, config: Config) -> port_lock.CarLock:
     """This process's hold on the car and its two devices (`drivers.port_lock`)."""
-    return port_lock.CarLock(command, {"lidar": config.lidar.port, "vesc": config.vesc.port})
+    return port_lock.CarLock(command, device_ports(config))
+
+
+def device_ports(config: Config) -> dict[str, str]:
+    """The devices the car lock names, by what they are."""
+    return {"lidar": config.lidar.port, "vesc": config.vesc.port}

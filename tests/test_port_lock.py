@@ -97,3 +97,31 @@ def test_a_running_daemon_keeps_its_car(tmp_path: Path) -> None:
 
     asyncio.run(asyncio.wait_for(scenario(), 60))
 
+
+
+def test_a_reload_that_moves_the_vesc_renames_it_in_the_lock(tmp_path: Path) -> None:
+    """Scenario: `racecar run` holds the car; the config file then names another VESC port.
+    Action: SIGHUP (`systemctl reload racecar`). Outcome: the car lock names the new port, so
+    a check of it is refused naming the daemon and that port, not the car's lock file."""
+    import json
+    import signal
+
+    async def scenario() -> None:
+        async with Bench(tmp_path, source=walls(left_m=0.5, ahead_m=8.0)) as bench, \
+                PtyPort(EmulatedVesc(), link_dir=str(tmp_path), name="vesc2") as moved:
+            await bench.wait_for(lambda: "armed" in bench.log(), 10, "armed")
+            assert bench.proc is not None
+            lock = Path(os.environ[port_lock.LOCK_DIR_ENV]) / port_lock.LOCK_NAME
+            assert json.loads(lock.read_text())["ports"]["vesc"] == bench.vesc_port.path
+            bench.write_config({"vesc": {"port": moved.path}})
+            await bench.signal(signal.SIGHUP)
+            await bench.wait_for(lambda: "config reloaded" in bench.log(), 5, "reload")
+            holder = json.loads(lock.read_text())
+            assert holder["pid"] == bench.proc.pid
+            assert holder["ports"] == {"lidar": bench.lidar_port.path, "vesc": moved.path}
+            with pytest.raises(port_lock.CarBusyError) as refused:
+                port_lock.CarLock("racecar check", {"vesc": moved.path}).acquire()
+            assert str(refused.value) == (f"vesc {moved.path} is in use by racecar run, pid "
+                                          f"{bench.proc.pid}: `systemctl stop racecar` first")
+
+    asyncio.run(asyncio.wait_for(scenario(), 60))
