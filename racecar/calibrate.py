@@ -49,15 +49,10 @@ SPEED_FRACTIONS = (0.25, 0.5, 0.75)  # of the cap: the straight runs' setpoints
 STEERING_SPEED_FRACTION = 0.5  # of the cap
 STEERING_TEST_RAD = 0.1  # believed steering of the small turning segments
 SMALL_SEGMENTS = 3  # one straight, then one each way
-SEGMENT_S = 0.5
-LOCK_MIN_S = 0.45  # a lock: at least this long, the servo's slew and a fit's scans ...
-LOCK_MAX_S = 0.7  # ... and on to this while it turns the car back toward the start's heading
-WINDOW_S = 0.5  # the steady window of a straight run
 SETTLE_MIN_S = 0.3  # at least this long after the step before the speed may count as steady
 STEADY_SPAN_S = 0.15  # steady: ERPM changed less than STEADY_TOLERANCE over this long
 STEADY_TOLERANCE = 0.02
 STEADY_TIMEOUT_S = 4.0
-REST_S = 0.25  # at rest: no ERPM for this long
 REST_SCANS_FIRST = 10  # scans at rest before the first run: the lane check
 REST_SPEED_MPS = 0.03
 JUMP_M = 0.15  # the wall ahead nearer by this from one scan to the next: not the wall
@@ -124,11 +119,11 @@ class Calibration:
 
     def needed_m(self, runs: Sequence[Run]) -> float:
         """The free distance ahead of the bumper the runs need (planning figures), plus the margin."""
-        total = END_MARGIN_M
+        total, t = END_MARGIN_M, self.config.calibrate
         for run in runs:
             v = run.speed_mps
-            hold = (SMALL_SEGMENTS * SEGMENT_S + 2 * LOCK_MAX_S if run.kind is Kind.STEERING
-                    else WINDOW_S)
+            hold = (SMALL_SEGMENTS * t.segment_s + 2 * (t.lock_min_s + t.lock_extra_s)
+                    if run.kind is Kind.STEERING else t.window_s)
             total += (v * v / (2 * PLAN_ACCEL_MPS2) + v * (SETTLE_MIN_S + STEADY_SPAN_S + hold)
                       + v * PLAN_DELAY_S + v * v / (2 * PLAN_DECEL_MPS2))
         return total
@@ -179,7 +174,7 @@ class Calibration:
         if not self._plan:
             return self._end("done")
         first = not self.runs
-        if now_s - self._rest_since < REST_S or (first and self._rest_scans < REST_SCANS_FIRST):
+        if now_s - self._rest_since < self.config.calibrate.rest_s or (first and self._rest_scans < REST_SCANS_FIRST):
             return Request(None, "calibrate: waiting at rest")
         free = view.front_m - self.config.car.front_m
         need = self.needed_m(self._plan)
@@ -223,7 +218,7 @@ class Calibration:
             if speed < REST_SPEED_MPS:
                 if self._rest_since is None:
                     self._rest_since = now_s
-                if now_s - self._rest_since >= REST_S:
+                if now_s - self._rest_since >= self.config.calibrate.rest_s:
                     run.complete = True
                     self._finish_run(run)
                     self._state, self._rest_scans = "rest", 0
@@ -244,7 +239,7 @@ class Calibration:
             return self._drive(run, 0.0, view)
         # hold
         if run.kind is Kind.STRAIGHT:
-            if now_s - run.t_steady >= WINDOW_S:
+            if now_s - run.t_steady >= self.config.calibrate.window_s:
                 return self._brake(run, now_s)
             return self._drive(run, 0.0, view)
         return self._steer(run, view, now_s)
@@ -252,16 +247,17 @@ class Calibration:
     def _steer(self, run: Run, view: LaneView, now_s: float) -> Request:
         """A steering run's segments: the small ones (0, then +-STEERING_TEST_RAD, the first
         sign bringing the heading back), then the two locks, the first toward the start's
-        heading; a lock goes on past LOCK_MIN_S while it turns the car back toward it."""
+        heading; a lock goes on past `lock_min_s` while it turns the car back toward it (the
+        `[calibrate]` durations)."""
         seg = run.segments[-1]
         turned = view.heading_rad - self._heading0
         back = -math.copysign(1.0, turned) if math.isfinite(turned) else 1.0
-        elapsed = now_s - seg.start_s
+        elapsed, t = now_s - seg.start_s, self.config.calibrate
         if seg.lock:
             toward = seg.believed_rad * back > 0  # still turning the car back
-            if elapsed < LOCK_MIN_S or (toward and elapsed < LOCK_MAX_S):
+            if elapsed < t.lock_min_s or (toward and elapsed < t.lock_min_s + t.lock_extra_s):
                 return self._drive(run, seg.believed_rad, view)
-        elif elapsed < SEGMENT_S:
+        elif elapsed < t.segment_s:
             return self._drive(run, seg.believed_rad, view)
         seg.end_s = now_s
         locks = [x for x in run.segments if x.lock]
@@ -336,9 +332,11 @@ class Calibration:
     def _fits(self) -> RunFits:
         return RunFits(self.config, self.time_offset_s, self._gain(), self.max_speed_mps)
 
-    def brake_times(self) -> list[float]:
-        """When each finished straight run's brake was asked for (host clock, s)."""
-        return [r.t_brake for r in self.runs if r.kind is Kind.STRAIGHT and r.complete]
+    def timed_brakes(self) -> list[tuple[float, float]]:
+        """The brakes the delay's estimate rests on: when each was asked for (host clock, s)
+        and its weight in the estimate (the inverse variance, as `combine` weighs it)."""
+        r = self._fits().rates(self.runs)
+        return [(t, 1.0 / max(f.sigma, 1e-9) ** 2) for t, f in zip(r.delay_brakes_s, r.delay)]
 
     def estimates(self) -> list[Estimate]:
         """Every value measured so far, keyed by its config key (those of the chosen parts)."""

@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     estimates = calibration.estimates()
     result = {"outcome": outcome, "complete": complete,
               "values": {e.key: _as_json(e) for e in estimates},
-              "brake_times_s": calibration.brake_times()}
+              "timed_brakes": calibration.timed_brakes()}
     if args.result_file is not None:
         args.result_file.write_text(json.dumps(result))
     if args.json:
@@ -216,7 +216,7 @@ def _run_sim(args: argparse.Namespace, phases: Sequence[str]) -> int:
                   + "\n".join(sim.log), file=sys.stderr)
             return EXIT_FAILURE
         result = json.loads(result_file.read_text())
-    truth = true_values(sim, result["brake_times_s"])
+    truth = true_values(sim, result["timed_brakes"])
     for key, value in result["values"].items():
         value["true"] = truth.get(key)
     if args.json:
@@ -234,15 +234,17 @@ def _run_sim(args: argparse.Namespace, phases: Sequence[str]) -> int:
     return EXIT_OK if result["complete"] else EXIT_FAILURE
 
 
-def true_values(sim: Any, brake_times_s: Sequence[float]) -> dict[str, float]:
+def true_values(sim: Any, timed_brakes: Sequence[Sequence[float]]) -> dict[str, float]:
     """The simulated car's true value of each key the calibration measures. Its delay from
-    a brake decided to the braking is the vehicle's plus how long the brakes (decided at
-    `brake_times_s`) took to reach the emulated VESC: this machine's latency is the HIL car's."""
+    a brake decided to the braking is the vehicle's plus how long the brakes took to reach the
+    emulated VESC (this machine's latency is the HIL car's), averaged over the brakes the
+    calibration timed (`timed_brakes`: when each was decided, its weight in the estimate)."""
     act, vehicle = sim.true_actuation, sim.scenario.vehicle
     brakes = [t for t, cmd in sim.arrivals if cmd.brake]
-    waits = [next(b for b in brakes if b >= t) - t for t in brake_times_s
+    waits = [(next(b for b in brakes if b >= t) - t, w) for t, w in timed_brakes
              if any(b >= t for b in brakes)]
-    transport = sum(waits) / len(waits) if waits else 0.0
+    total = sum(w for _, w in waits)
+    transport = sum(x * w for x, w in waits) / total if total > 0 else 0.0
     return {"car.max_steering_deg": math.degrees(vehicle.max_steering_rad),
             "actuation.speed_to_erpm_gain": act.speed_to_erpm_gain,
             "actuation.duty_per_mps": act.duty_per_mps,

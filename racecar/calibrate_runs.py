@@ -46,6 +46,7 @@ MIN_SEGMENT_SCANS = 5
 MIN_ONSET_SAMPLES = 5  # telemetry replies on the ERPM's ramp that time a brake
 ACCEL_MIN_FRACTION = 0.5  # of the speed cap: slower steps reach their speed too soon to fit
 ACCEL_WINDOW_FRACTION = 0.6  # the step's range is fitted until this fraction of the speed
+BRAKE_LEVEL_S = 0.1  # the ERPM this long before a brake is the level its ramp falls from
 SATURATION_MIN_RAD = 0.01  # a lock this far (and 3 sigma) short of the servo's line has hit its stop
 
 
@@ -117,6 +118,18 @@ class SteeringFit:
     gain: Fit
     offset: Fit
     limit: Fit | None
+
+
+@dataclass(slots=True)
+class Rates:
+    """The straight runs' rates: each a list of one fit per run that showed it."""
+
+    car_up: list[Fit] = field(default_factory=list)  # m/s^2, from the range
+    wheels_up: list[Fit] = field(default_factory=list)  # m/s^2, from the ERPM ramp
+    car_down: list[Fit] = field(default_factory=list)
+    wheels_down: list[Fit] = field(default_factory=list)
+    delay: list[Fit] = field(default_factory=list)  # s, from the brake to the ERPM's fall
+    delay_brakes_s: list[float] = field(default_factory=list)  # each delay's brake (host clock)
 
 
 class RunFits:
@@ -221,11 +234,10 @@ class RunFits:
         gain = abs(self.erpm_gain)
         return Fit(sign * slope.value / gain, slope.sigma / gain, slope.samples)
 
-    def rates(self, runs: Sequence[Run]) -> tuple[list[Fit], list[Fit], list[Fit], list[Fit],
-                                                 list[Fit]]:
+    def rates(self, runs: Sequence[Run]) -> Rates:
         """Per straight run: the step's acceleration (the car's, the wheels'), the brake's
         deceleration (the car's, the wheels') and its delay."""
-        car_up, wheels_up, car_down, wheels_down, delay = [], [], [], [], []
+        out = Rates()
         for run in runs:
             if run.kind is not Kind.STRAIGHT or not run.complete:
                 continue
@@ -243,19 +255,24 @@ class RunFits:
                 end = onset + ACCEL_WINDOW_FRACTION * (start.end_s - onset)
                 w = ok & (t >= run.t_cmd - 0.15) & (t <= end)
                 if np.count_nonzero(w) >= MIN_SEGMENT_SCANS:
-                    car_up.append(quadratic_fit(t[w], -front[w], onset, run.t_cmd, False))
-                    wheels_up.append(self._wheels(start.slope))
+                    out.car_up.append(quadratic_fit(t[w], -front[w], onset, run.t_cmd, False))
+                    out.wheels_up.append(self._wheels(start.slope))
             after = tel_t > run.t_brake
-            stop = onset_fit(tel_t[after], tel_erpm[after], steady, 0.1, 0.8, 0.0)
+            # The ramp falls from the speed at the brake: the window's mean is lower while the
+            # car still creeps up its speed response's tail (by ~1 %: 3 ms at 4 m/s^2).
+            last = (tel_t > run.t_brake - BRAKE_LEVEL_S) & ~after
+            level = float(tel_erpm[last].mean()) if np.count_nonzero(last) >= 2 else steady
+            stop = onset_fit(tel_t[after], tel_erpm[after], level, 0.1, 0.8, 0.0)
             if stop is None or stop.start.samples < MIN_ONSET_SAMPLES:
                 continue  # a slow run stops within a few replies: too few to time it
-            onset_fit_ = stop.start
-            delay.append(Fit(onset_fit_.value - run.t_brake, onset_fit_.sigma, onset_fit_.samples))
+            onset = stop.start.value
+            out.delay.append(Fit(onset - run.t_brake, stop.start.sigma, stop.start.samples))
+            out.delay_brakes_s.append(run.t_brake)
             w = ok & (t >= max(run.t_steady, run.t_brake - 0.3)) & (t < stop.end_s - 0.01)
             if np.count_nonzero(w) >= MIN_SEGMENT_SCANS + 1:
-                car_down.append(quadratic_fit(t[w], front[w], onset_fit_.value, run.t_brake, True))
-                wheels_down.append(self._wheels(stop.slope, -1.0))
-        return car_up, wheels_up, car_down, wheels_down, delay
+                out.car_down.append(quadratic_fit(t[w], front[w], onset, run.t_brake, True))
+                out.wheels_down.append(self._wheels(stop.slope, -1.0))
+        return out
 
 
 def agreed(car: Fit | None, wheels: Fit | None, larger: bool) -> Fit | None:
@@ -301,10 +318,10 @@ def estimates(fits: RunFits, runs: Sequence[Run], phases: Sequence[str]) -> list
                 Fit(erpm.value, erpm.sigma, n))
             add("actuation.duty_per_mps", act.duty_per_mps, Fit(duty.value, duty.sigma, n))
     if "brake" in phases:
-        car_up, wheels_up, car_down, wheels_down, delay = fits.rates(runs)
+        r = fits.rates(runs)
         add("safety.max_accel_mps2", safety.max_accel_mps2,
-            agreed(combine(car_up), combine(wheels_up), larger=True))
+            agreed(combine(r.car_up), combine(r.wheels_up), larger=True))
         add("safety.brake_decel_mps2", safety.brake_decel_mps2,
-            agreed(combine(car_down), combine(wheels_down), larger=False))
-        add("safety.actuation_delay_s", safety.actuation_delay_s, combine(delay))
+            agreed(combine(r.car_down), combine(r.wheels_down), larger=False))
+        add("safety.actuation_delay_s", safety.actuation_delay_s, combine(r.delay))
     return out

@@ -511,6 +511,19 @@ class SteeringConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class CalibrateConfig:
+    """`[calibrate]`: how long `racecar calibrate` holds each part of its runs (racecar.calibrate)."""
+
+    segment_s: float = param(0.5, lo=0.1, hi=5.0, doc="each small steering segment, s")
+    lock_min_s: float = param(0.45, lo=0.2, hi=5.0, doc="each servo end (lock), at least, s")
+    lock_extra_s: float = param(0.25, lo=0.0, hi=5.0,
+                                doc="a lock goes on this much longer while it turns the car "
+                                    "back toward its start heading, s")
+    window_s: float = param(0.5, lo=0.1, hi=5.0, doc="a straight run's steady window, s")
+    rest_s: float = param(0.25, lo=0.05, hi=5.0, doc="at rest this long between runs, s")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole config file."""
 
@@ -529,6 +542,7 @@ class Config:
     log: LogConfig = field(default_factory=LogConfig)
     live_view: LiveViewConfig = field(default_factory=LiveViewConfig)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
 
 
 def _check_cross_keys(config: Config) -> None:

@@ -24,6 +24,7 @@ import pytest
 from calibrate_lockstep import calibrate_lockstep
 from drivers.port_lock import LOCK_DIR_ENV
 from racecar.cli import main
+from racecar.config import to_toml
 from racecar.config_edit import edited_text
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import merge_tables, parse_scenario
@@ -34,6 +35,9 @@ BASE = tomllib.loads((REPO / "config.toml").read_text())
 LANE_PATH = REPO / "racecar" / "sim" / "scenarios" / "calibrate_lane.toml"
 LANE = tomllib.loads(LANE_PATH.read_text())
 TRUE_CAR = LANE["vehicle"]
+# The HIL run's parts shorter than config.toml's `[calibrate]` where that costs no accuracy
+# (the same lane and car): the small steering segments, the rests, a lock's extra time.
+QUICK = {"calibrate": {"segment_s": 0.4, "lock_extra_s": 0.1, "rest_s": 0.1}}
 
 
 def truth(processing_delay_s: float) -> dict[str, float]:
@@ -166,12 +170,14 @@ def hil_calibration(tmp_path_factory: pytest.TempPathFactory) -> HilCalibration:
     config.write_text(edited_text((REPO / "config.toml").read_text(),
                                   {"log.enabled": True, "log.folder": str(runs)}))
     original = config.read_text()
+    lane = tmp / "calibrate_lane.toml"
+    lane.write_text(to_toml(merge_tables(LANE, QUICK)))
     out, err = io.StringIO(), io.StringIO()
     # Module-scoped: before conftest's per-test lock directory, so it takes its own.
     with pytest.MonkeyPatch.context() as env, contextlib.redirect_stdout(out), \
             contextlib.redirect_stderr(err):
         env.setenv(LOCK_DIR_ENV, str(tmp / "lock"))
-        code = main(["calibrate", "--sim", str(LANE_PATH), "--config", str(config), "--write",
+        code = main(["calibrate", "--sim", str(lane), "--config", str(config), "--write",
                      "--json"])
     assert code == 0, err.getvalue()[-3000:]
     return HilCalibration(json.loads(out.getvalue()), original, config.read_text(), runs)
