@@ -21,6 +21,7 @@ import numpy as np
 ONSET_SLACK_S = 0.005  # the range's onset may differ from the ERPM's by this (two clocks)
 LATE_SIGMAS = 2.5  # a reply this many robust deviations later than its ramp's line was read late
 LATE_MIN_S = 0.0005
+MIN_RAMP_SAMPLES = 5  # replies on a ramp that time it
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +71,8 @@ def onset_fit(t: np.ndarray, erpm: np.ndarray, level: float, lo: float, hi: floa
     fractions `lo` and `hi` of the change, back to `level` (uncertainties from the line's
     covariance). A reply read late (the host's loop busy when it came) carries a later time
     than its ERPM's: replies later than the line by more than LATE_SIGMAS robust deviations
-    (at least LATE_MIN_S) are left out, and the line fitted again."""
+    (at least LATE_MIN_S) are left out, the latest first and never below MIN_RAMP_SAMPLES,
+    and the line fitted again."""
     span = target - level
     frac = (erpm - level) / span
     w = (frac > lo) & (frac < hi)
@@ -83,8 +85,13 @@ def onset_fit(t: np.ndarray, erpm: np.ndarray, level: float, lo: float, hi: floa
         centre = float(np.median(late))
         spread = 1.4826 * float(np.median(np.abs(late - centre)))
         keep = late <= centre + max(LATE_SIGMAS * spread, LATE_MIN_S)
-        if keep.all():
+        # Never below MIN_RAMP_SAMPLES: past that, the latest are the least trusted.
+        room = keep.size - MIN_RAMP_SAMPLES
+        if keep.all() or room <= 0:
             break
+        if np.count_nonzero(~keep) > room:
+            keep = np.ones(keep.size, bool)
+            keep[np.argsort(late)[keep.size - room:]] = False
         w[np.flatnonzero(w)[~keep]] = False
         line = _ramp_line(t[w], erpm[w], span)
     if line is None:

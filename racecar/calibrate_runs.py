@@ -36,16 +36,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from racecar.actuation import servo_position
-from racecar.calibrate_fits import (Fit, combine, gain_fit, line_fit, onset_fit,
-                                    quadratic_fit, servo_line)
+from racecar.calibrate_fits import (MIN_RAMP_SAMPLES, Fit, combine, gain_fit, line_fit,
+                                    onset_fit, quadratic_fit, servo_line)
 from racecar.config import Config
 
 SEGMENT_SETTLE_S = 0.12  # after a small servo change: the servo's slew and the actuation delay
 LOCK_SETTLE_S = 0.25  # after a change to a lock: the servo's slew across the range, the delay
 MIN_SEGMENT_SCANS = 5
-MIN_ONSET_SAMPLES = 5  # telemetry replies on the ERPM's ramp that time a brake
 ACCEL_MIN_FRACTION = 0.5  # of the speed cap: slower steps reach their speed too soon to fit
 ACCEL_WINDOW_FRACTION = 0.6  # the step's range is fitted until this fraction of the speed
+RISE_TOP_FRACTION = 0.65  # the step's ERPM ramp is a line to here (a motor's torque falls later)
 BRAKE_LEVEL_S = 0.1  # the ERPM this long before a brake is the level its ramp falls from
 SATURATION_MIN_RAD = 0.01  # a lock this far (and 3 sigma) short of the servo's line has hit its stop
 
@@ -249,7 +249,7 @@ class RunFits:
                 continue
             tel_t, tel_erpm = self._telemetry(run)
             rising = (tel_t > run.t_cmd) & (tel_t < run.t_steady)
-            start = onset_fit(tel_t[rising], tel_erpm[rising], 0.0, 0.05, 0.5, steady)
+            start = onset_fit(tel_t[rising], tel_erpm[rising], 0.0, 0.05, RISE_TOP_FRACTION, steady)
             if start is not None and run.speed_mps >= ACCEL_MIN_FRACTION * self.max_speed_mps:
                 onset = start.start.value
                 end = onset + ACCEL_WINDOW_FRACTION * (start.end_s - onset)
@@ -262,8 +262,8 @@ class RunFits:
             # car still creeps up its speed response's tail (by ~1 %: 3 ms at 4 m/s^2).
             last = (tel_t > run.t_brake - BRAKE_LEVEL_S) & ~after
             level = float(tel_erpm[last].mean()) if np.count_nonzero(last) >= 2 else steady
-            stop = onset_fit(tel_t[after], tel_erpm[after], level, 0.1, 0.8, 0.0)
-            if stop is None or stop.start.samples < MIN_ONSET_SAMPLES:
+            stop = onset_fit(tel_t[after], tel_erpm[after], level, 0.05, 0.9, 0.0)
+            if stop is None or stop.start.samples < MIN_RAMP_SAMPLES:
                 continue  # a slow run stops within a few replies: too few to time it
             onset = stop.start.value
             out.delay.append(Fit(onset - run.t_brake, stop.start.sigma, stop.start.samples))
