@@ -174,7 +174,8 @@ class Calibration:
         if not self._plan:
             return self._end("done")
         first = not self.runs
-        if now_s - self._rest_since < self.config.calibrate.rest_s or (first and self._rest_scans < REST_SCANS_FIRST):
+        rested = now_s - self._rest_since >= self.config.calibrate.rest_s
+        if not rested or (first and self._rest_scans < REST_SCANS_FIRST):
             return Request(None, "calibrate: waiting at rest")
         free = view.front_m - self.config.car.front_m
         need = self.needed_m(self._plan)

@@ -150,6 +150,14 @@ class RunFits:
         return (t, np.array([x.front_m for x in s]), np.array([x.heading_rad for x in s]),
                 np.array([x.erpm for x in s]))
 
+    def _axle_speed(self, front_rate: float, omega: float, heading: float) -> float:
+        """The rear axle's speed (m/s) from the wall ahead's rate: the lidar rides rear_axle_m
+        ahead of the axle the car turns about, so down the lane it moves at
+        v cos(h) - omega rear_axle_m sin(h), not v cos(h) (2 % at a lock, 3 % in a straight
+        run steering back from one)."""
+        ahead = self.config.car.rear_axle_m
+        return (-front_rate + omega * ahead * math.sin(heading)) / math.cos(heading)
+
     def speed_points(self, runs: Sequence[Run]) -> list[SpeedPoint]:
         out = []
         for run in runs:
@@ -160,10 +168,13 @@ class RunFits:
             w = (host >= run.t_steady) & (host < run.t_brake) & np.isfinite(front)
             if np.count_nonzero(w) < MIN_SEGMENT_SCANS:
                 continue
-            slope, _ = line_fit(t[w], front[w])
-            cos = math.cos(float(np.nanmean(heading[w]))) if np.isfinite(heading[w]).any() else 1.0
+            along, _ = line_fit(t[w], front[w])
+            seen = w & np.isfinite(heading)
+            omega = line_fit(t[seen], heading[seen])[0].value if np.count_nonzero(seen) > 2 else 0.0
+            h = float(heading[seen].mean()) if seen.any() else 0.0
             duty = np.array([x.duty for x in run.samples])[w]
-            out.append(SpeedPoint(Fit(-slope.value / cos, slope.sigma / cos, slope.samples),
+            out.append(SpeedPoint(Fit(self._axle_speed(along.value, omega, h),
+                                      along.sigma / math.cos(h), along.samples),
                                   float(np.nanmean(erpm[w])), float(np.nanmean(duty))))
         return out
 
@@ -181,10 +192,7 @@ class RunFits:
                 continue
             omega, _ = line_fit(t[w], heading[w])
             along, _ = line_fit(t[w], front[w])
-            # The lidar rides rear_axle_m ahead of the axle the car turns about: down the lane
-            # it moves at v cos(h) - omega rear_axle_m sin(h), not v cos(h) (2 % at a lock).
-            h = float(heading[w].mean())
-            v = (-along.value + omega.value * self.config.car.rear_axle_m * math.sin(h)) / math.cos(h)
+            v = self._axle_speed(along.value, omega.value, float(heading[w].mean()))
             if v <= 0.05:
                 continue
             x = omega.value * wheelbase / v

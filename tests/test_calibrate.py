@@ -95,6 +95,17 @@ def test_wheels_that_turn_past_the_servo_give_no_steering_limit() -> None:
                                               "actuation.steering_to_servo_offset"}
 
 
+def test_the_locks_go_past_the_configs_steering_limit() -> None:
+    """The config believes 12 degrees either way, less than the car's wheels (15.5) and its
+    servo's ends: the locks still go to the servo's ends, so the wheels' stop is found."""
+    narrow = merge_tables(LANE, {"car": {"max_steering_deg": 12.0}})
+    cal, _ = calibrate_lockstep(parse_scenario(narrow), BASE, phases=("steering",))
+    (limit,) = [e for e in cal.estimates() if e.key == "car.max_steering_deg"]
+    print(limit)
+    assert limit.before == 12.0
+    assert abs(limit.measured - math.degrees(TRUE_CAR["max_steering_rad"])) < 0.5
+
+
 def test_a_lane_too_short_is_refused_before_moving() -> None:
     """The wall ahead 4 m away: the runs need more, so the car never moves, and the outcome
     says how much it needs and how much it sees."""
@@ -179,7 +190,7 @@ def hil_calibration(tmp_path_factory: pytest.TempPathFactory) -> HilCalibration:
         env.setenv(LOCK_DIR_ENV, str(tmp / "lock"))
         code = main(["calibrate", "--sim", str(lane), "--config", str(config), "--write",
                      "--json"])
-    assert code == 0, err.getvalue()[-3000:]
+    assert code == 0, (out.getvalue()[-2000:], err.getvalue()[-3000:])
     return HilCalibration(json.loads(out.getvalue()), original, config.read_text(), runs)
 
 
