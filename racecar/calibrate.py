@@ -55,7 +55,7 @@ STEADY_TOLERANCE = 0.02
 STEADY_TIMEOUT_S = 4.0
 REST_SCANS_FIRST = 10  # scans at rest before the first run: the lane check
 REST_SPEED_MPS = 0.03
-JUMP_M = 0.15  # the wall ahead nearer by this from one scan to the next: not the wall
+JUMP_M = 0.15  # the wall ahead nearer by this (beyond the car's travel) between scans: not it
 END_MARGIN_M = 0.6  # free distance ahead kept beyond the stopping distance
 PLAN_ACCEL_MPS2 = 2.0  # planning only: a slow car's figures, so the plan's space is enough
 PLAN_DECEL_MPS2 = 3.0
@@ -209,9 +209,14 @@ class Calibration:
 
     def _in_run(self, run: Run, view: LaneView, speed: float, now_s: float) -> Request:
         free = view.front_m - self.config.car.front_m
-        before = run.samples[-2].front_m if len(run.samples) > 1 else math.nan
-        if before - view.front_m > JUMP_M or (math.isfinite(before)
-                                              and not math.isfinite(view.front_m)):
+        before, travel = math.nan, 0.0
+        if len(run.samples) > 1:
+            last, now = run.samples[-2], run.samples[-1]
+            before = last.front_m
+            # What the car may have covered since (a stalled host skips scans: 0.2 m at 1 m/s).
+            travel = self.max_speed_mps * max(now.sensor_s - last.sensor_s, 0.0)
+        if before - view.front_m > JUMP_M + travel or (math.isfinite(before)
+                                                       and not math.isfinite(view.front_m)):
             run.complete = False
             return self._end(f"stopped: something entered the lane ahead (the wall ahead was "
                              f"{before:.2f} m away, now {view.front_m:.2f} m)", failed=True)
