@@ -15,6 +15,8 @@ wall (the car never reverses: the lidar does not see behind it), are recorded as
 2. **Speed and braking** (`speed`, `brake`): at `SPEED_FRACTIONS` of the cap, a step from
    rest, a steady window, a brake.
 
+How long the segments, locks, windows and rests last is the config's `[calibrate]`.
+
 A run is cut short, braking, when the free distance ahead less the stopping distance falls
 below `END_MARGIN_M`; a stop the procedure did not ask for (the gate, a device fault, a hold)
 ends the whole calibration, braked, with what was measured so far. Time is the lidar's clock
@@ -41,7 +43,7 @@ from racecar.calibrate_runs import (Estimate, Kind, Run, RunFits, Sample, Segmen
                                     SteeringFit, estimates)
 from racecar.calibrate_view import FRONT_HALF_WIDTH_M, SIDE_MAX_M, SIDE_REACH_M, LaneView, lane_view
 from racecar.command import DriveCommand
-from racecar.config import Config
+from racecar.config import CarConfig, Config
 
 PHASES = ("speed", "brake", "steering")
 DEFAULT_MAX_SPEED_MPS = 2.0
@@ -62,7 +64,9 @@ PLAN_DECEL_MPS2 = 3.0
 PLAN_DELAY_S = 0.1
 HEADING_GAIN = 1.0  # straight runs: steering (rad) per rad of heading error
 HEADING_LIMIT_RAD = 0.15  # the locks may leave the car turned by a few tenths of a radian
-WIDEST_STEERING_DEG = 45.0  # the loader's upper bound of car.max_steering_deg
+# The loader's upper bound of car.max_steering_deg.
+WIDEST_STEERING_DEG = next(f.metadata["hi"] for f in dataclasses.fields(CarConfig)
+                           if f.name == "max_steering_deg")
 
 
 def drive_config(config: Config, phases: Sequence[str]) -> Config:
@@ -211,10 +215,10 @@ class Calibration:
         free = view.front_m - self.config.car.front_m
         before, travel = math.nan, 0.0
         if len(run.samples) > 1:
-            last, now = run.samples[-2], run.samples[-1]
-            before = last.front_m
+            prev, this = run.samples[-2], run.samples[-1]
+            before = prev.front_m
             # What the car may have covered since (a stalled host skips scans: 0.2 m at 1 m/s).
-            travel = self.max_speed_mps * max(now.sensor_s - last.sensor_s, 0.0)
+            travel = self.max_speed_mps * max(this.sensor_s - prev.sensor_s, 0.0)
         if before - view.front_m > JUMP_M + travel or (math.isfinite(before)
                                                        and not math.isfinite(view.front_m)):
             run.complete = False
