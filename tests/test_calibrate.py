@@ -279,11 +279,9 @@ def test_ctrl_c_ends_it_braked_with_what_was_measured(tmp_path: Path) -> None:
     code, log, braked = asyncio.run(asyncio.wait_for(scenario(), 40))
     assert code == 1 and braked, log
     assert "stopping: signal SIGINT" in log, log
-    # A scan pending when the signal came may still reach the procedure while the daemon
-    # shuts down (its stop brake then ends the calibration by name): either way it ended there.
-    assert ("calibration: interrupted" in log
-            or "calibration: stopped by shutdown during a run" in log
-            or "calibration: stopped by stopping: signal SIGINT during a run" in log), log
+    # The stop's brake is the last decision: a scan pending when the signal came never
+    # reaches the procedure (racecar.daemon), so the calibration ends as interrupted.
+    assert "calibration: interrupted" in log, log
     assert log.rstrip().endswith("key  before  measured  uncertainty  samples"), log
 
 
