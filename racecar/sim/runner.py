@@ -107,6 +107,7 @@ class RunResult:
             "sim_time_s": round(self.sim_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "travel_m": round(self.travel_m, 3),
+            "map": None if self.scenario.map is None else self.scenario.map.path,
         }
 
 
@@ -142,7 +143,8 @@ class Simulation:
         # What the car's motor and servo really do (the scenario's [vehicle]), against what the
         # config believes they do (its [actuation]).
         self.true_actuation = scenario.vehicle.true_actuation(config.actuation)
-        self.world = World(scenario.walls, scenario.obstacles, scenario.wall_reflectances)
+        walls, reflectances = scenario.world_walls()
+        self.world = World(walls, scenario.obstacles, reflectances)
         self.following = config.drive.mode is DriveMode.WALL_FOLLOW
         self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
         self._rows: list[tuple[float, ...]] = []

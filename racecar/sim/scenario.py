@@ -12,6 +12,8 @@ Format (degrees only here, radians everywhere after loading)::
     duration_s = 8.0              # required
     lidar = "UST-10LX"            # UST-10LX | UTM-30LX | URG-04LX
     seed = 1                      # random seed for sensor noise and dropouts
+    map = "maps/floor2.yaml"      # optional: a ROS map_server map, relative to this file
+                                  # (racecar.sim.grid_map); walls and obstacles add to it
 
     [car]
     pose = [0.0, 0.0, 45.0]       # lidar x m, y m, heading deg counter-clockwise from +x
@@ -49,6 +51,7 @@ from typing import Any
 
 from racecar.config import Config, load_file, param, parse_config, parse_section
 from racecar.errors import ConfigError
+from racecar.sim.grid_map import GridMap, load_map
 from racecar.sim.vehicle import VehicleParams
 from racecar.sim.world import DEFAULT_REFLECTANCE, ObstacleSpec
 
@@ -89,6 +92,7 @@ class _Header:
     duration_s: float = param(10.0, lo=0.01, hi=3600.0, doc="simulated time")
     lidar: LidarModel = param(LidarModel.UST_10LX, doc="the Hokuyo model")
     seed: int = param(1, lo=0, hi=2**63 - 1, doc="random seed for noise and dropouts")
+    map: str = param("", doc="a map_server map YAML, relative to the scenario file")
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,7 +123,7 @@ class _Obstacle:
 
 
 # Top-level keys a scenario owns; every other top-level key belongs to config.toml.
-_HEADER_KEYS = frozenset(("name", "duration_s", "lidar", "seed"))
+_HEADER_KEYS = frozenset(("name", "duration_s", "lidar", "seed", "map"))
 _OWN_SECTIONS = frozenset(("walls", "obstacles", "vehicle", "sim"))
 
 
@@ -138,6 +142,15 @@ class Scenario:
     sim: SimParams = field(default_factory=SimParams)
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     wall_reflectances: tuple[float, ...] = ()  # one per wall; empty: all DEFAULT_REFLECTANCE
+    map: GridMap | None = None
+
+    def world_walls(self) -> tuple[tuple[tuple[tuple[float, float], ...], ...], list[float]]:
+        """Every wall of the world, the map's outline after the scenario's own, and the
+        reflectance of each (the map's surfaces: DEFAULT_REFLECTANCE)."""
+        own = list(self.wall_reflectances) or [DEFAULT_REFLECTANCE] * len(self.walls)
+        if self.map is None:
+            return self.walls, own
+        return self.walls + self.map.walls, own + [DEFAULT_REFLECTANCE] * len(self.map.walls)
 
     def config(self, base: Mapping[str, Any] | None = None) -> Config:
         """The run's `Config`: `base` (config.toml's table), this scenario's sections over it."""
@@ -174,8 +187,9 @@ def _table_list(table: Mapping[str, Any], key: str) -> list[Mapping[str, Any]]:
     return items
 
 
-def parse_scenario(table: Mapping[str, Any]) -> Scenario:
-    """Validate a parsed scenario document. Raises ConfigError naming the bad key."""
+def parse_scenario(table: Mapping[str, Any], base: Path = Path(".")) -> Scenario:
+    """Validate a parsed scenario document; `base` is the folder `map` is relative to.
+    Raises ConfigError naming the bad key."""
     header = parse_section(_Header, {k: v for k, v in table.items() if k in _HEADER_KEYS})
     if not header.name:
         raise ConfigError("name: required")
@@ -203,17 +217,22 @@ def parse_scenario(table: Mapping[str, Any]) -> Scenario:
     if car:
         overrides["car"] = car
     parse_config(overrides)  # fail now, naming the key, rather than at run time
+    grid = load_map(header.map, base) if header.map else None
+    if grid is not None and grid.is_occupied(pose[0], pose[1]):
+        raise ConfigError(f"car.pose = {list(pose)!r}: the lidar is in an occupied or unknown "
+                          f"cell of map {header.map}")
     return Scenario(
         name=header.name, duration_s=header.duration_s, lidar=header.lidar.value, seed=header.seed,
         pose=(pose[0], pose[1], math.radians(pose[2])), walls=walls, obstacles=tuple(obstacles),
         vehicle=parse_section(VehicleParams, table.get("vehicle", {}), "vehicle"),
         sim=parse_section(SimParams, table.get("sim", {}), "sim"),
-        config_overrides=overrides, wall_reflectances=tuple(w.reflectance for w in wall_specs))
+        config_overrides=overrides, wall_reflectances=tuple(w.reflectance for w in wall_specs),
+        map=grid)
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every failure is a ConfigError naming the file and key."""
-    return load_file(path, parse_scenario)
+    return load_file(path, lambda table: parse_scenario(table, Path(path).parent))
 
 
 def builtin_scenario(name: str = DEMO) -> Scenario:
