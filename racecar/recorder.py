@@ -348,10 +348,11 @@ class Recorder(RunChannels):
 
     def __init__(self, config: LogConfig, *, run_name: str | None = None,
                  time_offset_s: float = 0.0, wall_clock: Callable[[], float] = time.time,
-                 wait_when_full: bool = False) -> None:
+                 wait_when_full: bool = False, world: dict[str, str] | None = None) -> None:
         """`wait_when_full` is for the lock-step simulator only, whose time is not the wall
         clock's: there a full queue waits for the writer, so the record is complete. A loop
-        that drives a car must leave it False (full: drop and count)."""
+        that drives a car must leave it False (full: drop and count). `world` is the
+        simulator's map ("path", "sha256"), written atop every file as the `map` metadata."""
         try:
             import mcap.writer  # noqa: F401 - fail here, in the caller, not in the thread
         except ImportError as err:  # pragma: no cover - depends on the install
@@ -367,6 +368,7 @@ class Recorder(RunChannels):
         # Rotation is checked when a chunk closes, so a chunk is a small part of a file.
         self._chunk_bytes = max(4096, min(256 * 1024, self._limit_bytes // 8))
         self._wait = wait_when_full
+        self._world = dict(world or {})
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=config.queue_size)
         self._lock = threading.Lock()  # guards the counters below against torn snapshots
         self._queued = self._dropped = self._written = 0
@@ -475,7 +477,7 @@ class Recorder(RunChannels):
     def _open(self, index: int) -> _RunFile:
         self._enforce_budget()
         path = self._folder / f"{self.run_name}-{index:03d}.mcap"
-        file = _RunFile(path, self._chunk_bytes, self.run_name, index)
+        file = _RunFile(path, self._chunk_bytes, self.run_name, index, self._world)
         with self._lock:
             self._files.append(path)
         if index > 0 and self._last_config is not None:
@@ -504,7 +506,8 @@ class Recorder(RunChannels):
 class _RunFile:
     """One MCAP file with every channel registered up front (writer thread only)."""
 
-    def __init__(self, path: Path, chunk_bytes: int, run_name: str, index: int) -> None:
+    def __init__(self, path: Path, chunk_bytes: int, run_name: str, index: int,
+                 world: dict[str, str]) -> None:
         from mcap.writer import CompressionType, Writer
 
         self.path = path
@@ -517,6 +520,8 @@ class _RunFile:
         self._channels = {topic: self._writer.register_channel(topic, "json", schema_ids[name])
                           for topic, name in CHANNELS.items()}
         self._writer.add_metadata("racecar", {"run": run_name, "file_index": str(index)})
+        if world:
+            self._writer.add_metadata("map", world)
         self._seq = 0
         # Schemas and channels in a complete chunk of their own, on disk before any message.
         self.flush()

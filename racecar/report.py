@@ -91,6 +91,7 @@ class Run:
         default_factory=list)  # time, x, y, heading, wall distance (NaN: none)
     telemetry_time_s: list[float] = field(default_factory=list)
     logs: int = 0
+    map: dict[str, str] | None = None  # the simulator's map: "path" (the YAML), "sha256"
 
     @property
     def following(self) -> bool:
@@ -141,7 +142,22 @@ def read_run(path: Path) -> Run:
                 break
             first = False
             _add(run, channel.topic, json.loads(message.data))
+    run.map = _map_metadata(path)
     return run
+
+
+def _map_metadata(path: Path) -> dict[str, str] | None:
+    """The `map` metadata the simulator writes atop a run file on a map (None without)."""
+    from mcap.reader import NonSeekingReader
+
+    with open(path, "rb") as f:
+        try:
+            for record in NonSeekingReader(f).iter_metadata():
+                if record.name == "map":
+                    return dict(record.metadata)
+        except Exception:  # noqa: BLE001 - a file cut short: its messages are read already
+            return None
+    return None
 
 
 def _add(run: Run, topic: str, m: dict[str, Any]) -> None:
@@ -378,7 +394,7 @@ def plot_run(run: Run, folder: Path) -> list[Path]:
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        ax.set_title(f"{stem}: path from above")
+        ax.set_title(f"{stem}: path from above" + _draw_map(ax, run))
         ax.legend(loc="best")
         ax.grid(alpha=0.3)
         save(fig, "path")
@@ -406,6 +422,28 @@ def plot_run(run: Run, folder: Path) -> list[Path]:
             ax.grid(alpha=0.3)
         save(fig, "stops")
     return written
+
+
+def _draw_map(ax: Any, run: Run) -> str:
+    """Draw the run's map under its path when the file is there and unchanged; the title's
+    note when it is not."""
+    if run.map is None:
+        return ""
+    from racecar.sim.grid_map import load_map
+    from racecar.sim.plots import draw_map
+
+    file = Path(run.map["path"])
+    try:
+        grid = load_map(file.name, file.parent)
+    except ConfigError:
+        return f" (map {file.name} not readable here)"
+    if grid.sha256 != run.map["sha256"]:
+        return f" (map {file.name} changed since the run: not drawn)"
+    limits = ax.get_xlim(), ax.get_ylim()
+    draw_map(ax, grid)
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
+    return f" on {file.name}"
 
 
 def _footprints(run: Run) -> tuple[Footprint, Footprint] | None:

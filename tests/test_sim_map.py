@@ -235,3 +235,52 @@ def test_a_car_placed_against_a_mapped_wall_has_collided(maps: Path) -> None:
     assert run_scenario(parse_scenario(table, maps), BASE).collided
     table["car"] = {"pose": [0.0, 0.3, 90.0]}  # 0.5 m from it, 0.29 m from the bumper: free
     assert not run_scenario(parse_scenario(table, maps), BASE).collided
+
+
+# --- figures, the run file, HIL --------------------------------------------------------------
+
+def test_a_recorded_map_run_names_its_map_and_the_report_draws_it(maps: Path,
+                                                                  tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from racecar import report
+    from racecar.sim import plots
+
+    world, pose, drive, _ = RUNS[2]  # the loop, 1.5 s of it
+    table = scenario_table(world, pose, drive, 1.5, True)
+    result = run_scenario(parse_scenario(table, maps), BASE, record_dir=tmp_path)
+    assert plots.plot_run(result, tmp_path / "sim.png").stat().st_size > 0
+    (recorded,) = tmp_path.glob("*.mcap")
+    run = report.read_run(recorded)
+    assert run.map == {"path": str((maps / "loop.yaml").resolve()),
+                       "sha256": load_map("loop.yaml", maps).sha256}
+    fig, ax = plt.subplots()
+    assert report._draw_map(ax, run) == " on loop.yaml" and ax.images  # drawn under the path
+    run.map = {**run.map, "sha256": "0" * 64}  # another grid under the same name
+    fig2, ax2 = plt.subplots()
+    assert "changed since the run" in report._draw_map(ax2, run) and not ax2.images
+    plt.close(fig)
+    plt.close(fig2)
+
+
+def test_hil_drives_a_map_scenario_as_lock_step_does(maps: Path) -> None:
+    import asyncio
+
+    from racecar.config import parse_config
+    from racecar.sim import hil
+    from racecar.sim.scenario import merge_tables
+
+    world, pose, drive, _ = RUNS[0]  # the corridor, 1.5 s
+    scenario = parse_scenario(scenario_table(world, pose, drive, 1.5, True), maps)
+    # As in test_sim_hil: this VM's stalls must not make the daemon hold the car.
+    base = merge_tables(BASE, {"daemon": {"stale_scan_periods": 8.0}})
+    lock = run_scenario(scenario, base)
+    table = merge_tables(base, scenario.config_overrides)
+    real = asyncio.run(asyncio.wait_for(hil.Hil(scenario, parse_config(table), table).run(), 60))
+    assert real.as_dict()["map"] == lock.as_dict()["map"] == "corridor.yaml"
+    assert not real.collided and real.travel_m > 1.0  # the daemon drove it down the corridor
+    assert real.score is not None and lock.score is not None
+    assert abs(real.score - lock.score) <= 0.02

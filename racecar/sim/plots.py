@@ -21,6 +21,8 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from racecar.sim.grid_map import GridMap
+
 PRESET_STYLE = {"seed": {"color": "tab:orange", "label": "seed preset"},
                 "best": {"color": "tab:blue", "label": "best preset"}}
 
@@ -69,6 +71,8 @@ def draw_top_view(ax: Axes, result: RunResult, color: str = "tab:blue", label: s
     from matplotlib.patches import Circle
 
     sc, tr = result.scenario, result.trace
+    if world and sc.map is not None:
+        draw_map(ax, sc.map)
     if world:
         for line in sc.walls:
             xy = np.array(line)
@@ -85,8 +89,18 @@ def draw_top_view(ax: Axes, result: RunResult, color: str = "tab:blue", label: s
     ax.plot(end[:, 0], end[:, 1], color="tab:red" if result.collided else color, lw=1.5)
     if result.collided:
         ax.plot(*result.end_pose[:2], marker="x", color="tab:red", ms=9, mew=2)
+    stops = tr.stop & ~np.r_[False, tr.stop[:-1]]  # where each of the gate's stops began
+    if stops.any():
+        ax.plot(tr.x_m[stops], tr.y_m[stops], "v", color="tab:red", ms=7, ls="none",
+                label="gate stops" if label else None)
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, alpha=0.3)
+
+
+def draw_map(ax: Axes, grid: GridMap) -> None:
+    """The map's occupied (and unknown) cells in grey, under everything else."""
+    ax.imshow(np.where(grid.occupied, 0.55, 1.0), cmap="gray", vmin=0.0, vmax=1.0,
+              extent=grid.extent, origin="upper", interpolation="nearest", zorder=0)
 
 
 def _zoom_to_path(ax: Axes, results: Sequence[RunResult], margin: float = 1.0) -> None:

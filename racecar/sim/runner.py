@@ -306,8 +306,11 @@ def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = Non
     config = scenario.config(base_config)
     if record_dir is None:
         return LockStep(scenario, config).run()
+    grid = scenario.map
     recorder = Recorder(LogConfig(enabled=True, folder=str(record_dir)),
-                        run_name=_slug(scenario.name), wait_when_full=True)
+                        run_name=_slug(scenario.name), wait_when_full=True,
+                        world=None if grid is None else {"path": str(grid.file),
+                                                         "sha256": grid.sha256})
     try:
         return LockStep(scenario, config, recorder).run()
     finally:
