@@ -23,7 +23,7 @@ from racecar.sim.grid_map import load_map, save_map
 from racecar.sim.lidar import SimLidar
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import load_scenario, parse_scenario
-from racecar.sim.world import World
+from racecar.sim.world import World, point_segment_distance
 
 REPO = Path(__file__).resolve().parent.parent
 BASE = tomllib.loads((REPO / "config.toml").read_text())
@@ -179,19 +179,23 @@ def test_bad_maps_exit_2_with_one_line_naming_the_key(tmp_path: Path, capsys: An
 def test_the_casters_agree_within_a_cell_on_every_beam(maps: Path, model: str) -> None:
     lidar = SimLidar(MODELS[model], 0.0, 0.0, np.random.default_rng(0))
     for world, pose, _, _ in RUNS:
-        on_map = World(load_map(f"{world.name}.yaml", maps).walls, [])
+        on_map = World([], [], outlines=load_map(f"{world.name}.yaml", maps).walls)
         on_segments = World(world.walls(), [])
         for dx in (0.0, 3.0):  # along the start and on down the road
             p = (pose[0] + dx, pose[1], math.radians(pose[2]))
             a, b = lidar.true_ranges(p, on_map), lidar.true_ranges(p, on_segments)
-            assert np.isfinite(a).all() and np.isfinite(b).all()  # closed worlds
+            # Closed worlds: a beam without a range reaches beyond the lidar's white range.
+            assert np.isfinite(a).mean() > 0.3 and np.isfinite(b).mean() > 0.3
             if world.ring is None:  # cell-aligned: the same surfaces, to rounding
-                assert np.abs(a - b).max() <= RES, (world.name, model, dx)
+                seen = np.isfinite(a) & np.isfinite(b)
+                assert (np.minimum(a, b)[~seen] >= lidar.ranges.white_m - RES).all()
+                assert np.abs(a[seen] - b[seen]).max() <= RES, (world.name, model, dx)
             else:  # the ring's cells are a staircase: each hit within a cell of the other world
                 for ranges, other in ((a, on_segments), (b, on_map)):
-                    hits = np.column_stack([p[0] + ranges * np.cos(lidar.angles_rad + p[2]),
-                                            p[1] + ranges * np.sin(lidar.angles_rad + p[2])])
-                    from racecar.sim.world import point_segment_distance
+                    seen = np.isfinite(ranges)
+                    angles = lidar.angles_rad[seen] + p[2]
+                    hits = np.column_stack([p[0] + ranges[seen] * np.cos(angles),
+                                            p[1] + ranges[seen] * np.sin(angles)])
                     gap = point_segment_distance(hits[:, None], other.segments[None, :, :2],
                                                  other.segments[None, :, 2:]).min(axis=1)
                     assert gap.max() <= RES, (model, dx, gap.max())
@@ -218,7 +222,7 @@ def test_the_footprint_meets_mapped_walls_where_it_meets_the_segments(maps: Path
 
     car = VehicleParams()
     for world, pose, _, _ in RUNS:
-        on_map = World(load_map(f"{world.name}.yaml", maps).walls, [])
+        on_map = World([], [], outlines=load_map(f"{world.name}.yaml", maps).walls)
         on_segments = World(world.walls(), [])
         x, y, heading = pose
         for turn in np.linspace(-90.0, 90.0, 7):  # the car turned toward and away from walls

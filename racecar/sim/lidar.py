@@ -85,17 +85,19 @@ class SimLidar:
 
     def true_ranges(self, pose: tuple[float, float, float], world: World) -> np.ndarray:
         """Noise-free range of every beam to the nearest surface (infinity for no hit)."""
-        return self._cast(pose, world)[0]
+        return self._cast(pose, world, math.inf)[0]
 
-    def _cast(self, pose: tuple[float, float, float],
-              world: World) -> tuple[np.ndarray, np.ndarray]:
-        """Each beam's range to the nearest surface, and whether that surface echoes."""
+    def _cast(self, pose: tuple[float, float, float], world: World,
+              radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each beam's range to the nearest surface, and whether that surface echoes; walls
+        farther than `radius_m` may be left out (a large world's tiles, `World.facing`)."""
         poses = np.array([pose])
         best = np.full(self.angles_rad.shape, np.inf)
         reach = np.zeros(self.angles_rad.shape)  # how far the nearest surface can be seen
         if len(world.segments):
-            segs = in_car_frames(poses, world.segments.reshape(-1, 2))[0].reshape(-1, 4)
-            best, reach = self._nearest_segment_hits(segs, self._wall_reach(world))
+            front = world.facing(pose[0], pose[1], radius_m)
+            segs = in_car_frames(poses, world.segments[front].reshape(-1, 2))[0].reshape(-1, 4)
+            best, reach = self._nearest_segment_hits(segs, self._wall_reach(world)[front])
         centres, radii, reflectances = world.circles
         if len(centres):
             hits = self._hit_circles(in_car_frames(poses, centres)[0], radii)
@@ -166,7 +168,9 @@ class SimLidar:
     def scan(self, pose: tuple[float, float, float], world: World, time_s: float) -> Scan:
         """A `Scan` of the world from `pose` at `time_s`, with range noise and dropouts."""
         p = self.params
-        ranges, echoes = self._cast(pose, world)
+        # No surface is seen beyond the white range (`visible_range_m`): walls beyond it can
+        # only give no-echo beams, which they give when left out.
+        ranges, echoes = self._cast(pose, world, self.ranges.white_m)
         ranges = ranges + self._rng.normal(0.0, self.range_noise_m, ranges.shape)
         near = ranges < p.range_min_m
         valid = echoes & (ranges <= p.range_max_m) & ~near

@@ -143,8 +143,8 @@ class Simulation:
         # What the car's motor and servo really do (the scenario's [vehicle]), against what the
         # config believes they do (its [actuation]).
         self.true_actuation = scenario.vehicle.true_actuation(config.actuation)
-        walls, reflectances = scenario.world_walls()
-        self.world = World(walls, scenario.obstacles, reflectances)
+        self.world = World(scenario.walls, scenario.obstacles, scenario.wall_reflectances,
+                           () if scenario.map is None else scenario.map.walls)
         self.following = config.drive.mode is DriveMode.WALL_FOLLOW
         self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
         self._rows: list[tuple[float, ...]] = []

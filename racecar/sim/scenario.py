@@ -142,15 +142,7 @@ class Scenario:
     sim: SimParams = field(default_factory=SimParams)
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     wall_reflectances: tuple[float, ...] = ()  # one per wall; empty: all DEFAULT_REFLECTANCE
-    map: GridMap | None = None
-
-    def world_walls(self) -> tuple[tuple[tuple[tuple[float, float], ...], ...], list[float]]:
-        """Every wall of the world, the map's outline after the scenario's own, and the
-        reflectance of each (the map's surfaces: DEFAULT_REFLECTANCE)."""
-        own = list(self.wall_reflectances) or [DEFAULT_REFLECTANCE] * len(self.walls)
-        if self.map is None:
-            return self.walls, own
-        return self.walls + self.map.walls, own + [DEFAULT_REFLECTANCE] * len(self.map.walls)
+    map: GridMap | None = None  # its outline joins the walls (racecar.sim.world's outlines)
 
     def config(self, base: Mapping[str, Any] | None = None) -> Config:
         """The run's `Config`: `base` (config.toml's table), this scenario's sections over it."""

@@ -26,6 +26,13 @@ _SLAB_START = (0, 0, 1, 1)
 _SLAB_END = (2, 2, 3, 3)
 _SLAB_SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])
 
+# A world of more segments than this (a map's outline) is searched by tiles (`World.facing`):
+# below it, measuring every segment costs less than choosing them. Tiles are 2 m square.
+TILED_ABOVE = 200
+TILE_M = 2.0
+# How far the true distance to the followed wall is first looked for; beyond, everywhere.
+WALL_SEARCH_M = 10.0
+
 # A surface's reflectance unless the scenario says otherwise: the datasheets' white reference
 # (Kent paper, about 90 %), so that an unmarked wall is seen as far as the datasheet promises.
 DEFAULT_REFLECTANCE = 0.9
@@ -53,21 +60,31 @@ class World:
     """Walls and obstacles, the obstacles moved through time by `advance`.
 
     `wall_reflectances` gives each wall's reflectance (one per polyline); empty, every wall has
-    `DEFAULT_REFLECTANCE`.
+    `DEFAULT_REFLECTANCE`. `outlines` are one-sided walls at `DEFAULT_REFLECTANCE` after them:
+    closed polylines with free space on their right, as a map's outline is
+    (`racecar.sim.grid_map`), seen only from that side (`front_faces`).
     """
 
     def __init__(self, walls: Sequence[Sequence[tuple[float, float]]],
                  obstacles: Sequence[ObstacleSpec],
-                 wall_reflectances: Sequence[float] = ()) -> None:
-        segs = [(*a, *b) for line in walls for a, b in zip(line[:-1], line[1:])]
-        self.segments = np.array(segs, dtype=np.float64).reshape(-1, 4)
+                 wall_reflectances: Sequence[float] = (),
+                 outlines: Sequence[Sequence[tuple[float, float]]] = ()) -> None:
         per_wall = list(wall_reflectances) or [DEFAULT_REFLECTANCE] * len(walls)
         if len(per_wall) != len(walls):
             raise ValueError(f"{len(per_wall)} reflectances for {len(walls)} walls")
+        per_wall += [DEFAULT_REFLECTANCE] * len(outlines)
+        walls = [*walls, *outlines]
+        segs = [(*a, *b) for line in walls for a, b in zip(line[:-1], line[1:])]
+        self.segments = np.array(segs, dtype=np.float64).reshape(-1, 4)
         self.segment_reflectances = np.repeat(np.asarray(per_wall, dtype=np.float64),
                                               [max(len(line) - 1, 0) for line in walls])
         self._edges = self.segments[:, 2:] - self.segments[:, :2]
         self._length2 = np.maximum(np.einsum("ij,ij->i", self._edges, self._edges), 1e-300)
+        # The outlines' free side (the right of travel); two-sided walls: 0, seen from anywhere.
+        self._one_sided = len(outlines) > 0
+        self._free_normals = np.column_stack([self._edges[:, 1], -self._edges[:, 0]])
+        self._free_normals[: len(self.segments) - sum(len(o) - 1 for o in outlines)] = 0.0
+        self._tiles: dict[float, _Tiles] = {}  # by search radius, built when first asked
         self.obstacles = tuple(obstacles)
         self.radii = np.array([o.radius_m for o in obstacles], dtype=np.float64)
         self.reflectances = np.array([o.reflectance for o in obstacles], dtype=np.float64)
@@ -111,6 +128,26 @@ class World:
             self.centers = centers[-1].copy()
         return centers, present
 
+    def facing(self, x_m: float, y_m: float, radius_m: float = math.inf) -> np.ndarray | slice:
+        """The segments (indices, or a slice) among which lies the nearest surface within
+        `radius_m` of the point (x, y) in free space, in any direction, and some farther.
+
+        Two cuts, both exact: a large world keeps only the segments near the point's tile;
+        and of a map's outline only the segments whose free side faces the point, since a
+        line from the point to an outline segment's back crosses a front face first, nearer.
+        """
+        near: np.ndarray | slice = slice(None)
+        if len(self.segments) > TILED_ABOVE and math.isfinite(radius_m):
+            tiles = self._tiles.get(radius_m)
+            if tiles is None:
+                tiles = self._tiles[radius_m] = _Tiles(self.segments, radius_m)
+            near = tiles.at(x_m, y_m)
+        if not self._one_sided:
+            return near
+        a, n = self.segments[near, :2], self._free_normals[near]
+        front = ((x_m - a[:, 0]) * n[:, 0] + (y_m - a[:, 1]) * n[:, 1]) >= 0.0
+        return front.nonzero()[0] if isinstance(near, slice) else near[front]
+
     def clearance_m(self, pose: tuple[float, float, float],
                     x_span: tuple[float, float], half_width: float) -> float:
         """Shortest distance from the footprint at `pose` to any wall or present obstacle now."""
@@ -126,23 +163,56 @@ class World:
         """
         if not len(self.segments):
             return math.inf
+        x, y, _ = pose
+        near = self._side_distance(pose, side, self.facing(x, y, WALL_SEARCH_M))
+        return near if near <= WALL_SEARCH_M else self._side_distance(pose, side,
+                                                                       self.facing(x, y))
+
+    def _side_distance(self, pose: tuple[float, float, float], side: float,
+                       among: np.ndarray | slice) -> float:
+        """`wall_distance_m` among the segments `among`."""
         x, y, heading = pose
         normal = np.array([-side * math.sin(heading), side * math.cos(heading)])  # toward that side
-        a = self.segments[:, :2] - (x, y)
+        edges, length2 = self._edges[among], self._length2[among]
+        a = self.segments[among, :2] - (x, y)
         # Height of each segment's points above the car's centre line: a.n + t e.n for t in
         # [0, 1]. The part on the followed side is an interval of t; the nearest point of that
         # part is the unconstrained nearest point's t, clipped into the interval (the distance
         # along a line is convex in t).
-        height, rate = a @ normal, self._edges @ normal
+        height, rate = a @ normal, edges @ normal
         with np.errstate(divide="ignore", invalid="ignore"):
             crossing = -height / rate
         lo = np.where(rate > 0.0, np.maximum(crossing, 0.0), 0.0)
         hi = np.where(rate < 0.0, np.minimum(crossing, 1.0), 1.0)
         seen = (lo <= hi) & ((rate != 0.0) | (height >= 0.0))
-        t = (-np.einsum("ij,ij->i", a, self._edges) / self._length2).clip(lo, hi)
-        nearest = a + t[:, None] * self._edges
+        t = (-np.einsum("ij,ij->i", a, edges) / length2).clip(lo, hi)
+        nearest = a + t[:, None] * edges
         distance = np.hypot(nearest[:, 0], nearest[:, 1])
         return float(np.minimum.reduce(distance, where=seen, initial=math.inf))
+
+
+class _Tiles:
+    """For each `TILE_M` square over the segments' extent, the segments within `radius_m` of
+    some point of it: those within radius + half the tile's diagonal of its centre."""
+
+    def __init__(self, segments: np.ndarray, radius_m: float) -> None:
+        points = segments.reshape(-1, 2)
+        self._lo = points.min(axis=0)
+        self._shape = np.maximum(np.ceil((points.max(axis=0) - self._lo) / TILE_M), 1).astype(int)
+        reach = radius_m + TILE_M * math.sqrt(0.5)
+        a, b = segments[:, :2], segments[:, 2:]
+        self._lists = [
+            (point_segment_distance(self._lo + (np.array([i, j]) + 0.5) * TILE_M, a, b)
+             <= reach).nonzero()[0]
+            for i in range(self._shape[0]) for j in range(self._shape[1])]
+
+    def at(self, x_m: float, y_m: float) -> np.ndarray | slice:
+        """The list of the tile under (x, y); every segment (a slice) outside the extent."""
+        i = math.floor((x_m - self._lo[0]) / TILE_M)
+        j = math.floor((y_m - self._lo[1]) / TILE_M)
+        if 0 <= i < self._shape[0] and 0 <= j < self._shape[1]:
+            return self._lists[i * self._shape[1] + j]
+        return slice(None)
 
 
 class _PathWalker:
