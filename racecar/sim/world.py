@@ -27,10 +27,12 @@ _SLAB_END = (2, 2, 3, 3)
 _SLAB_SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])
 
 # A world of more segments than this (a map's outline) is searched by tiles (`World.facing`):
-# below it, measuring every segment costs less than choosing them. Tiles are 2 m square.
+# below it, measuring every segment costs less than choosing them. Tiles are 4 m square: the
+# tiles of a 1700 x 1300 cell map at 5 cm take 20 ms or so to sort out, once per radius.
 TILED_ABOVE = 200
-TILE_M = 2.0
-# How far the true distance to the followed wall is first looked for; beyond, everywhere.
+TILE_M = 4.0
+# How far the true distance to the followed wall is first looked for (beyond: everywhere);
+# the UST-10LX's white range (10 m), so that one set of tiles serves it and that lidar.
 WALL_SEARCH_M = 10.0
 
 # A surface's reflectance unless the scenario says otherwise: the datasheets' white reference
@@ -191,6 +193,9 @@ class World:
         return float(np.minimum.reduce(distance, where=seen, initial=math.inf))
 
 
+_TILES_AT_ONCE = 64
+
+
 class _Tiles:
     """For each `TILE_M` square over the segments' extent, the segments within `radius_m` of
     some point of it: those within radius + half the tile's diagonal of its centre."""
@@ -200,18 +205,25 @@ class _Tiles:
         self._lo = points.min(axis=0)
         self._shape = np.maximum(np.ceil((points.max(axis=0) - self._lo) / TILE_M), 1).astype(int)
         reach = radius_m + TILE_M * math.sqrt(0.5)
-        a, b = segments[:, :2], segments[:, 2:]
-        self._lists = [
-            (point_segment_distance(self._lo + (np.array([i, j]) + 0.5) * TILE_M, a, b)
-             <= reach).nonzero()[0]
-            for i in range(self._shape[0]) for j in range(self._shape[1])]
+        a, b = segments[None, :, :2], segments[None, :, 2:]
+        i, j = np.indices(self._shape).reshape(2, -1)
+        centres = self._lo + (np.column_stack([i, j]) + 0.5) * TILE_M
+        # Tile k's segments are self._segs[self._starts[k]:self._starts[k + 1]].
+        segs, counts = [], []
+        for k in range(0, len(centres), _TILES_AT_ONCE):  # a few MB of distances at a time
+            near = point_segment_distance(centres[k: k + _TILES_AT_ONCE, None], a, b) <= reach
+            segs.append(near.nonzero()[1])
+            counts.append(near.sum(axis=1))
+        self._segs = np.concatenate(segs)
+        self._starts = np.concatenate([[0], np.cumsum(np.concatenate(counts))])
 
     def at(self, x_m: float, y_m: float) -> np.ndarray | slice:
         """The list of the tile under (x, y); every segment (a slice) outside the extent."""
         i = math.floor((x_m - self._lo[0]) / TILE_M)
         j = math.floor((y_m - self._lo[1]) / TILE_M)
         if 0 <= i < self._shape[0] and 0 <= j < self._shape[1]:
-            return self._lists[i * self._shape[1] + j]
+            k = i * self._shape[1] + j
+            return self._segs[self._starts[k]: self._starts[k + 1]]
         return slice(None)
 
 
