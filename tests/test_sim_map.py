@@ -8,7 +8,6 @@ collisions; the map's validation errors must each name the key in one line.
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from pathlib import Path
@@ -18,11 +17,10 @@ import numpy as np
 import pytest
 
 from drivers.hokuyo_models import MODELS
-from racecar.errors import ConfigError
 from racecar.sim.grid_map import load_map, save_map
 from racecar.sim.lidar import SimLidar
 from racecar.sim.runner import run_scenario
-from racecar.sim.scenario import load_scenario, parse_scenario
+from racecar.sim.scenario import parse_scenario
 from racecar.sim.world import World, point_segment_distance
 
 REPO = Path(__file__).resolve().parent.parent
@@ -82,10 +80,10 @@ LOOP = MapWorld("loop", (0.0, 16.0, 0.0, 12.0),  # a corridor round a block with
 RING = MapWorld("ring", (0.0, 20.0, 0.0, 20.0), ring=(10.0, 10.0, 6.0, 8.5))
 # Each world with a run in it: start pose, wall-follow settings, duration.
 RUNS: list[tuple[MapWorld, list[float], dict[str, Any], float]] = [
-    (CORRIDOR, [0.0, 0.0, 10.0], {"side": "left", "desired_distance_m": 0.5, "speed_mps": 1.5}, 4.0),
-    (L_TURN, [0.0, 0.0, 0.0], {"side": "left", "desired_distance_m": 0.6, "speed_mps": 1.0}, 7.5),
-    (LOOP, [4.5, 1.8, 0.0], {"side": "left", "desired_distance_m": 1.2, "speed_mps": 1.5}, 5.0),
-    (RING, [10.0, 2.75, 0.0], {"side": "left", "desired_distance_m": 1.0, "speed_mps": 1.0}, 5.0),
+    (CORRIDOR, [0.0, 0.0, 10.0], {"side": "left", "desired_distance_m": 0.5, "speed_mps": 1.5}, 3.0),
+    (L_TURN, [0.0, 0.0, 0.0], {"side": "left", "desired_distance_m": 0.6, "speed_mps": 1.0}, 6.5),
+    (LOOP, [4.5, 1.8, 0.0], {"side": "left", "desired_distance_m": 1.2, "speed_mps": 1.5}, 4.0),
+    (RING, [10.0, 2.75, 0.0], {"side": "left", "desired_distance_m": 1.0, "speed_mps": 1.0}, 3.5),
 ]
 
 

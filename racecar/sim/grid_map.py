@@ -30,6 +30,7 @@ Choices of this simulator (README, "Worlds from maps"):
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -268,7 +269,7 @@ def _simplify_closed(loop: np.ndarray, tolerance: float) -> np.ndarray:
     corners = np.concatenate([_simplify(loop[: far + 1], tolerance)[:-1],
                               far + _simplify(loop[far:], tolerance)])
     lines = []
-    for a, b in zip(corners[:-1], corners[1:]):
+    for a, b in itertools.pairwise(corners):
         stretch = loop[a: b + 1]
         centre = stretch.mean(axis=0)
         lines.append((centre, np.linalg.svd(stretch - centre)[2][0]))
