@@ -7,7 +7,7 @@ written to a temporary folder as a map_server PGM and YAML), following its inner
 fastest counts (the others pay for cold caches and other processes). The share of the time
 spent inside the control pipeline (the daemon's code, not the simulator's) is printed too.
 
-    .venv/bin/python benchmarks/sim_speed.py
+    .venv/bin/python benchmarks/sim_speed.py     (the map row needs the `maps` extra)
 
 The last line is JSON: {"segments": {"10": factor, ...}, "pipeline_share": {...},
 "map": factor, "map_segments": n, "map_vs_50_segments": ratio}: the map's figure and its

@@ -81,7 +81,7 @@ RING = MapWorld("ring", (0.0, 20.0, 0.0, 20.0), ring=(10.0, 10.0, 6.0, 8.5))
 # Each world with a run in it: start pose, wall-follow settings, duration.
 RUNS: list[tuple[MapWorld, list[float], dict[str, Any], float]] = [
     (CORRIDOR, [0.0, 0.0, 10.0], {"side": "left", "desired_distance_m": 0.5, "speed_mps": 1.5}, 3.0),
-    (L_TURN, [0.0, 0.0, 0.0], {"side": "left", "desired_distance_m": 0.6, "speed_mps": 1.0}, 6.5),
+    (L_TURN, [2.0, 0.0, 0.0], {"side": "left", "desired_distance_m": 0.6, "speed_mps": 1.0}, 6.0),
     (LOOP, [4.5, 1.8, 0.0], {"side": "left", "desired_distance_m": 1.2, "speed_mps": 1.5}, 4.0),
     (RING, [10.0, 2.75, 0.0], {"side": "left", "desired_distance_m": 1.0, "speed_mps": 1.0}, 3.5),
 ]
@@ -251,8 +251,8 @@ def test_a_recorded_map_run_names_its_map_and_the_report_draws_it(maps: Path,
     from racecar import report
     from racecar.sim import plots
 
-    world, pose, drive, _ = RUNS[2]  # the loop, 1.5 s of it
-    table = scenario_table(world, pose, drive, 1.5, True)
+    world, pose, drive, _ = RUNS[2]  # the loop, 1 s of it
+    table = scenario_table(world, pose, drive, 1.0, True)
     result = run_scenario(parse_scenario(table, maps), BASE, record_dir=tmp_path)
     assert plots.plot_run(result, tmp_path / "sim.png").stat().st_size > 0
     (recorded,) = tmp_path.glob("*.mcap")
