@@ -134,9 +134,10 @@ def test_the_image_is_read_by_the_map_server_rules(tmp_path: Path) -> None:
     assert plain.extent == (-1.0, 0.5, 2.0, 3.0)
     assert not plain.is_occupied(0.25, 2.75) and plain.is_occupied(-0.75, 2.75)
     assert plain.is_occupied(0.25, 3.25)  # outside the image: occupied
-    # The hash is the image file's.
+    # The hash is of the YAML and the image: another origin is another map.
     import hashlib
-    assert plain.sha256 == hashlib.sha256((tmp_path / "g.png").read_bytes()).hexdigest()
+    data = (tmp_path / "m.yaml").read_bytes() + (tmp_path / "g.png").read_bytes()
+    assert plain.sha256 == hashlib.sha256(data).hexdigest() != negated.sha256
 
 
 def test_a_rectangular_room_is_outlined_exactly(maps: Path) -> None:

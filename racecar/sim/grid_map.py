@@ -60,7 +60,7 @@ class GridMap:
 
     path: str  # as the scenario gave it
     file: Path  # the YAML, resolved
-    sha256: str  # of the image file: which grid the run drove on
+    sha256: str  # of the YAML's bytes then the image's: which grid the run drove on
     image: Path
     resolution_m: float
     origin: tuple[float, float]
@@ -96,7 +96,8 @@ def load_map(path: str, base: Path) -> GridMap:
         raise ConfigError(f"{where}: maps need Pillow and PyYAML "
                           "(pip install 'racecar[maps]')") from None
     try:
-        doc = yaml.safe_load(file.read_text(encoding="utf-8"))
+        text = file.read_bytes()
+        doc = yaml.safe_load(text.decode("utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{where}: no such file") from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
@@ -116,7 +117,7 @@ def load_map(path: str, base: Path) -> GridMap:
     occupied = ~(p < keys["free_thresh"])  # occupied and unknown alike
     res = keys["resolution"]
     origin = (keys["origin"][0], keys["origin"][1])
-    return GridMap(path=path, file=file, sha256=hashlib.sha256(data).hexdigest(), image=image,
+    return GridMap(path=path, file=file, sha256=hashlib.sha256(text + data).hexdigest(), image=image,
                    resolution_m=res, origin=origin, occupied=occupied,
                    walls=outline(occupied, res, origin))
 
