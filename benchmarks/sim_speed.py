@@ -11,7 +11,7 @@ spent inside the control pipeline (the daemon's code, not the simulator's) is pr
 
 The last line is JSON: {"segments": {"10": factor, ...}, "pipeline_share": {...},
 "map": factor, "map_segments": n, "map_vs_50_segments": ratio}: the map's figure and its
-ratio to the 50-segment run's, measured in the same run (the machine may be shared).
+speed over the 50-segment wall's, the two run in turn (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -59,16 +59,17 @@ def track_map(folder: Path) -> dict[str, Any]:
                       "desired_distance_m": 1.0}}
 
 
-def best_run(sc: Any) -> tuple[float, float]:
-    """The fastest of REPEATS runs' wall time, and the pipeline's share of it."""
-    best_wall, best_share = float("inf"), 0.0
+def best_runs(*scenarios: Any) -> list[tuple[float, float]]:
+    """For each scenario, the fastest of REPEATS runs' wall time and the pipeline's share of
+    it; the scenarios take turns, so that a peer sees the same machine."""
+    best = [(float("inf"), 0.0)] * len(scenarios)
     for _ in range(REPEATS):
-        TimedPipeline.spent_s = 0.0
-        result = runner.run_scenario(sc)
-        if result.wall_time_s < best_wall:
-            best_wall = result.wall_time_s
-            best_share = TimedPipeline.spent_s / best_wall
-    return best_wall, best_share
+        for i, sc in enumerate(scenarios):
+            TimedPipeline.spent_s = 0.0
+            wall = runner.run_scenario(sc).wall_time_s
+            if wall < best[i][0]:
+                best[i] = (wall, TimedPipeline.spent_s / wall)
+    return best
 
 
 class TimedPipeline(Pipeline):
@@ -89,7 +90,7 @@ def main() -> None:
     factors, shares = {}, {}
     print(f"lock-step, 1081 beams at 40 Hz, {DURATION_S:g} s simulated, best of {REPEATS}")
     for n in SEGMENTS:
-        best_wall, best_share = best_run(parse_scenario(scenario(n)))
+        ((best_wall, best_share),) = best_runs(parse_scenario(scenario(n)))
         factors[str(n)] = round(DURATION_S / best_wall, 1)
         shares[str(n)] = round(best_share, 2)
         print(f"{n:4d} wall segments: {factors[str(n)]:6.1f}x real time "
@@ -98,13 +99,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         table = track_map(Path(folder))
         segments = sum(len(w) - 1 for w in load_map("track.yaml", Path(folder)).walls)
-        map_wall, map_share = best_run(parse_scenario(table, Path(folder)))
+        (map_wall, map_share), (peer_wall, _) = best_runs(parse_scenario(table, Path(folder)),
+                                                          parse_scenario(scenario(50)))
     map_factor = round(DURATION_S / map_wall, 1)
-    ratio = round(map_factor / factors["50"], 2)
+    ratio = round(peer_wall / map_wall, 2)
     print(f"map {MAP_CELLS[1]} x {MAP_CELLS[0]} cells at {MAP_RES_M * 100:g} cm "
           f"({segments} outline segments): {map_factor:6.1f}x real time "
           f"({map_wall * 1000 / (DURATION_S * 40):.3f} ms per scan, {map_share:.0%} in the "
-          f"pipeline; {ratio:.2f} of the 50-segment run's)")
+          f"pipeline); {ratio:.2f}x the speed of the 50-segment wall run in turn with it "
+          f"({DURATION_S / peer_wall:.1f}x)")
     print(json.dumps({"segments": factors, "pipeline_share": shares, "map": map_factor,
                       "map_segments": segments, "map_vs_50_segments": ratio}))
 
