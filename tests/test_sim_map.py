@@ -160,6 +160,7 @@ def test_bad_maps_exit_2_with_one_line_naming_the_key(tmp_path: Path, capsys: An
         "bad value": (text.replace("resolution: 0.05", "resolution: -1"), [0.0, 0.0, 0.0],
                       "resolution = -1"),
         "yaw": (text.replace(", 0.0]", ", 0.5]"), [0.0, 0.0, 0.0], "origin: yaw = 0.5"),
+        "raw mode": (text + "mode: raw\n", [0.0, 0.0, 0.0], "mode = 'raw'"),
         "pose in a wall": (text, [0.0, 1.0, 0.0], "car.pose = [0.0, 1.0, 0.0]: the lidar is in"),
     }
     for name, (yaml_text, pose, named) in cases.items():
