@@ -107,6 +107,7 @@ class RunResult:
             "sim_time_s": round(self.sim_time_s, 3),
             "wall_time_s": round(self.wall_time_s, 3),
             "travel_m": round(self.travel_m, 3),
+            "map": None if self.scenario.map is None else self.scenario.map.path,
         }
 
 
@@ -142,7 +143,8 @@ class Simulation:
         # What the car's motor and servo really do (the scenario's [vehicle]), against what the
         # config believes they do (its [actuation]).
         self.true_actuation = scenario.vehicle.true_actuation(config.actuation)
-        self.world = World(scenario.walls, scenario.obstacles, scenario.wall_reflectances)
+        self.world = World(scenario.walls, scenario.obstacles, scenario.wall_reflectances,
+                           () if scenario.map is None else scenario.map.walls)
         self.following = config.drive.mode is DriveMode.WALL_FOLLOW
         self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
         self._rows: list[tuple[float, ...]] = []
@@ -304,8 +306,11 @@ def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = Non
     config = scenario.config(base_config)
     if record_dir is None:
         return LockStep(scenario, config).run()
+    grid = scenario.map
     recorder = Recorder(LogConfig(enabled=True, folder=str(record_dir)),
-                        run_name=_slug(scenario.name), wait_when_full=True)
+                        run_name=_slug(scenario.name), wait_when_full=True,
+                        world=None if grid is None else {"path": str(grid.file),
+                                                         "sha256": grid.sha256})
     try:
         return LockStep(scenario, config, recorder).run()
     finally:
