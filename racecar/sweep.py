@@ -42,6 +42,7 @@ from racecar.sweep_judge import Outcome, run_case
 
 SPEED_BANDS = ((0.5, 1.5), (1.5, 2.5), (2.5, 3.5), (3.5, 4.01))
 CHUNK = 10  # cases a task: a second of work, so handing them out costs little
+CONNECT_TIMEOUT_S = 30.0  # reaching a cluster's scheduler
 FAMILY_OF_KIND = {"obstacle": "obstacle", "wall_follow": "wall_follow",
                   **{kind: "open" for kind in OPEN_KINDS}}
 
@@ -118,7 +119,7 @@ def _run_on_cluster(chunks: list[list[Case]], base: Mapping[str, Any], address: 
         raise ConfigError("--cluster needs Dask distributed: pip install 'racecar[cluster]'") \
             from None
     try:
-        client = Client(address, timeout=30)
+        client = Client(address, timeout=CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError) as err:
         raise ConfigError(f"cluster {address}: cannot reach its scheduler: {err}") from None
     with client:
@@ -286,6 +287,14 @@ def bound_sentence(summary: Mapping[str, Any]) -> str:
     return (f"{k} preventable collision{'s' * (k != 1)} in {n} runs: rate below {rate:.3g} "
             f"(1 in {1 / rate:,.0f}; {how}) at 95 %; {summary['false_stops']} false stops "
             f"(rate below {summary['false_stop_bound_95']:.3g})")
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    """Each family's counts on a line (its percentiles are in the JSON), then the bound."""
+    lines = [f"{family:12} " + ", ".join(f"{k} {v}" for k, v in figures.items()
+                                         if not isinstance(v, dict))
+             for family, figures in summary["families"].items()]
+    return "\n".join([*lines, "", bound_sentence(summary)])
 
 
 def format_table(outcomes: Sequence[Outcome]) -> str:

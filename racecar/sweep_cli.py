@@ -30,7 +30,7 @@ from typing import Any
 from racecar.config import Config, default_config_path, load_file, parse_config, to_toml
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
 from racecar.presets import Preset, preset_values
-from racecar.sweep import bound_sentence, config_table, format_table, run_sweep
+from racecar.sweep import config_table, format_summary, format_table, run_sweep
 from racecar.sweep_families import FAMILIES, Case, draw_cases
 
 DEFAULT_COUNT = 2600  # the README's 2000 runs and its 600 open-space ones
@@ -157,10 +157,7 @@ def run(args: argparse.Namespace) -> int:
               f"config {source} (preset {config.preset.value}), {where}, {summary['wall_s']:.0f} s"
               "\n")
         print(format_table(result.outcomes) + "\n")
-        for family, figures in summary["families"].items():
-            print(f"{family:12} " + ", ".join(f"{k} {v}" for k, v in figures.items()
-                                               if not isinstance(v, dict)))
-        print("\n" + bound_sentence(summary))
+        print(format_summary(summary))
     if args.out:
         print(f"rows: {args.out}", file=out)
     for (case, o), command in list(zip(flagged, commands, strict=True))[:SHOWN]:

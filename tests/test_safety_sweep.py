@@ -1,6 +1,7 @@
 """The randomized safety sweep, short: 20 random scenarios in the lock-step simulator.
 
-The full sweep is `benchmarks/safety_sweep.py` (thousands of runs); this is its first 20 cases
+The full sweep is `racecar sweep` (`benchmarks/safety_sweep.py` for the README's runs; thousands
+of runs); this is its first 20 cases
 (seed 1: 14 straight runs at up to 4 m/s toward an obstacle that appears at a random distance
 and bearing, 6 wall-following runs), judged by the same physics: a collision is preventable
 when the obstacle appeared farther away than the least stopping distance v t_react + v^2/2a;
@@ -27,12 +28,15 @@ def test_best_preset_has_no_preventable_collision() -> None:
     print(summary)
     assert summary["runs"] == 20
     assert summary["collisions_preventable"] == 0, summary["preventable_indices"]
+    assert summary["false_stops"] == 0, summary["false_stop_indices"]
     # The sweep really tested braking: most obstacles in the path were stopped for, with the
     # footprint still clear of them, and every run that stopped had room to (slack >= 0).
-    assert summary["obstacle_in_path"] >= 8
-    assert summary["stopped_before_obstacle"] >= 0.7 * summary["obstacle_in_path"]
-    assert summary["stopping_margin_m"]["min"] > 0.0
-    assert summary["physical_slack_m"]["min"] >= 0.0
+    obstacle = summary["families"]["obstacle"]
+    assert obstacle["in_path"] >= 8
+    assert obstacle["stopped_before_obstacle"] >= 0.7 * obstacle["in_path"]
+    assert obstacle["stopping_margin_m"]["min"] > 0.0
+    assert obstacle["physical_slack_m"]["min"] >= 0.0
+    assert summary["families"]["wall_follow"]["runs"] == 6
 
 
 def test_the_judge_flags_a_gate_that_brakes_too_late() -> None:
@@ -54,13 +58,14 @@ def test_best_has_no_false_stop_and_no_preventable_collision_in_open_space() -> 
     assert any(c.visible_m < 10.0 for c in OPEN_CASES)  # a dark obstacle, seen late
     assert any(c.wall_end_x_m < 20.0 for c in OPEN_CASES)  # a wall that ends
     outcomes = sweep.run_cases(OPEN_CASES, {"preset": "best"}, workers=1)
-    summary = sweep.summarize(outcomes)["open_space"]
+    summary = sweep.summarize(outcomes)
     print(sweep.format_table(outcomes))
     print(summary)
-    assert summary["runs"] == 12
+    assert summary["runs"] == summary["families"]["open"]["runs"] == 12
     assert summary["false_stops"] == 0, summary["false_stop_indices"]
     assert summary["collisions_preventable"] == 0, summary["preventable_indices"]
-    assert summary["stopped_before_obstacle"] >= 0.7 * summary["obstacle_in_path"] > 0
+    open_space = summary["families"]["open"]
+    assert open_space["stopped_before_obstacle"] >= 0.7 * open_space["in_path"] > 0
 
 
 def test_the_judge_flags_stops_in_open_space_that_nothing_called_for() -> None:
