@@ -126,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
             by_index = {c.index: c for c in cases}
             missing = [i for i in args.replay if i not in by_index]
             if missing:
-                raise ConfigError(f"--replay {missing[0]}: no such run in this sweep")
+                raise ConfigError(f"--replay {missing[0]}: no such run in this sweep (give "
+                                  "the sweep's --count, --seed and --families)")
             print("\n".join(write_replays((by_index[i] for i in args.replay), config, folder)))
             return EXIT_OK
         if args.out:  # before the runs, so that a path that cannot be written costs nothing
