@@ -24,6 +24,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from racecar.sweep import Progress, config_table, format_summary, format_table  # noqa: E402
+from racecar.sweep import iter_outcomes  # noqa: E402
+from racecar.sweep_judge import Outcome  # noqa: E402
 from racecar.sweep import run_cases, summarize  # noqa: E402,F401 (the tests' pieces)
 from racecar.sweep_cli import load_sweep_config  # noqa: E402
 from racecar.sweep_families import OPEN_KINDS, make_cases, make_open_cases  # noqa: E402,F401
@@ -54,7 +56,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     config, source = load_sweep_config(None, args.preset, args.set)
     started = time.perf_counter()
-    outcomes = run_cases(cases, config_table(config), args.workers, on_done=Progress(len(cases)))
+    progress = Progress(len(cases))
+    outcomes: list[Outcome] = []
+    for chunk in iter_outcomes(cases, config_table(config), args.workers):
+        outcomes += chunk
+        progress(len(outcomes))
     summary = summarize(outcomes) | {"wall_s": round(time.perf_counter() - started, 1)}
     print(f"safety sweep: {count} scenarios and {args.open} open-space ones, preset "
           f"{args.preset}, config {source}, seed {args.seed}, {args.workers} workers, "

@@ -27,7 +27,7 @@ import enum
 import math
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from itertools import repeat
@@ -80,41 +80,30 @@ def _run_chunk(cases: Sequence[Case], base: Mapping[str, Any]) -> list[Outcome]:
     return [run_case(case, base) for case in cases]
 
 
-def run_cases(cases: Sequence[Case], base: Mapping[str, Any], workers: int = 1,
-              cluster: str | None = None,
-              on_done: Callable[[int], None] | None = None) -> list[Outcome]:
-    """Every case over `base` (a config table), in case order: in this process (`workers` 1),
-    a pool of `workers` processes, or on the Dask cluster whose scheduler is at `cluster`.
-    `on_done(n)` is told how many have finished, after each chunk."""
+def iter_outcomes(cases: Sequence[Case], base: Mapping[str, Any], workers: int = 1,
+                  cluster: str | None = None) -> Iterator[list[Outcome]]:
+    """Every case over `base` (a config table), a chunk at a time in case order: in this
+    process (`workers` 1), a pool of `workers` processes, or on the Dask cluster whose
+    scheduler is at `cluster`. In order, so rows can be written as they come."""
     if workers < 1:
         raise ConfigError(f"workers = {workers}: must be at least 1")
     chunks = [list(cases[i:i + CHUNK]) for i in range(0, len(cases), CHUNK)]
-    done = 0
-    out: list[Outcome] = []
     if cluster is not None:
-        return _run_on_cluster(chunks, base, cluster, on_done)
-    if workers == 1:
-        results: Iterable[list[Outcome]] = (_run_chunk(c, base) for c in chunks)
-        pool = None
+        yield from _on_cluster(chunks, base, cluster)
+    elif workers == 1:
+        yield from (_run_chunk(c, base) for c in chunks)
     else:
-        pool = ProcessPoolExecutor(workers)
-        results = pool.map(_run_chunk, chunks, repeat(base))
-    try:
-        for chunk in results:
-            out.extend(chunk)
-            done += len(chunk)
-            if on_done:
-                on_done(done)
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    return out
+        with ProcessPoolExecutor(workers) as pool:
+            try:
+                yield from pool.map(_run_chunk, chunks, repeat(base))
+            finally:
+                pool.shutdown(cancel_futures=True)
 
 
-def _run_on_cluster(chunks: list[list[Case]], base: Mapping[str, Any], address: str,
-                    on_done: Callable[[int], None] | None) -> list[Outcome]:
+def _on_cluster(chunks: list[list[Case]], base: Mapping[str, Any],
+                address: str) -> Iterator[list[Outcome]]:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise ConfigError("--cluster needs Dask distributed: pip install 'racecar[cluster]'") \
             from None
@@ -125,13 +114,14 @@ def _run_on_cluster(chunks: list[list[Case]], base: Mapping[str, Any], address: 
     with client:
         shared = client.scatter(dict(base), broadcast=True)
         futures = client.map(_run_chunk, chunks, base=shared, pure=False)
-        sizes = {f.key: len(c) for f, c in zip(futures, chunks, strict=True)}
-        done = 0
-        for future in as_completed(futures):
-            done += sizes[future.key]
-            if on_done:
-                on_done(done)
-        return [outcome for future in futures for outcome in future.result()]
+        for future in futures:  # all are queued; they are collected in order
+            yield future.result()
+
+
+def run_cases(cases: Sequence[Case], base: Mapping[str, Any], workers: int = 1,
+              cluster: str | None = None) -> list[Outcome]:
+    """`iter_outcomes`, all of them."""
+    return [o for chunk in iter_outcomes(cases, base, workers, cluster) for o in chunk]
 
 
 class Progress:
@@ -159,14 +149,25 @@ class Progress:
 
 
 def run_sweep(config: Config, *, count: int, seed: int, families: Sequence[str] | None = None,
-              workers: int = 1, cluster: str | None = None, progress: bool = False) -> SweepResult:
-    """`count` random runs of `families` (all by default) drawn from `seed`, with `config`."""
+              workers: int = 1, cluster: str | None = None, progress: bool = False,
+              on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> SweepResult:
+    """`count` random runs of `families` (all by default) drawn from `seed`, with `config`;
+    `on_rows` gets the rows a chunk at a time, in index order, as they finish."""
     cases = draw_cases(count, seed, FAMILIES if families is None else families)
     started = time.perf_counter()
-    outcomes = run_cases(cases, config_table(config), workers, cluster,
-                         Progress(len(cases)) if progress else None)
+    show = Progress(len(cases)) if progress else None
+    outcomes: list[Outcome] = []
+    rows: list[dict[str, Any]] = []
+    for chunk in iter_outcomes(cases, config_table(config), workers, cluster):
+        done = len(outcomes)
+        new = [row(c, o) for c, o in zip(cases[done:done + len(chunk)], chunk, strict=True)]
+        outcomes += chunk
+        rows += new
+        if on_rows:
+            on_rows(new)
+        if show:
+            show(len(outcomes))
     summary = summarize(outcomes) | {"wall_s": round(time.perf_counter() - started, 1)}
-    rows = [row(case, outcome) for case, outcome in zip(cases, outcomes, strict=True)]
     return SweepResult(rows, summary, outcomes, cases)
 
 

@@ -30,7 +30,7 @@ from typing import Any
 from racecar.config import Config, default_config_path, load_file, parse_config, to_toml
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
 from racecar.presets import Preset, preset_values
-from racecar.sweep import config_table, format_summary, format_table, run_sweep
+from racecar.sweep import SweepResult, config_table, format_summary, format_table, run_sweep
 from racecar.sweep_families import FAMILIES, Case, draw_cases
 
 DEFAULT_COUNT = 2600  # the README's 2000 runs and its 600 open-space ones
@@ -114,6 +114,27 @@ def write_replays(cases: Iterable[Case], config: Config, folder: Path) -> list[s
     return commands
 
 
+def _sweep(args: argparse.Namespace, config: Config, families: list[str]) -> SweepResult:
+    """The sweep, its rows written to `--out` as they finish (a sweep cut short keeps them)."""
+    if args.out is None:
+        return run_sweep(config, count=args.count, seed=args.seed, families=families,
+                         workers=args.workers, cluster=args.cluster, progress=True)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        out = args.out.open("w", encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"--out {args.out}: cannot write: {err.strerror}") from None
+
+    def write(rows: list[dict[str, Any]]) -> None:
+        out.write("".join(json.dumps(row) + "\n" for row in rows))
+        out.flush()
+
+    with out:
+        return run_sweep(config, count=args.count, seed=args.seed, families=families,
+                         workers=args.workers, cluster=args.cluster, progress=True,
+                         on_rows=write)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         if args.count < 1 or args.workers < 1:
@@ -130,21 +151,11 @@ def run(args: argparse.Namespace) -> int:
                                   "the sweep's --count, --seed and --families)")
             print("\n".join(write_replays((by_index[i] for i in args.replay), config, folder)))
             return EXIT_OK
-        if args.out:  # before the runs, so that a path that cannot be written costs nothing
-            try:
-                args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text("", encoding="utf-8")
-            except OSError as err:
-                raise ConfigError(f"--out {args.out}: cannot write: {err.strerror}") from None
-        result = run_sweep(config, count=args.count, seed=args.seed, families=families,
-                           workers=args.workers, cluster=args.cluster, progress=True)
+        result = _sweep(args, config, families)
     except ConfigError as err:
         print(f"racecar sweep: {err}", file=sys.stderr)
         return EXIT_CONFIG
     summary = result.summary
-    if args.out:
-        args.out.write_text("".join(json.dumps(row) + "\n" for row in result.rows),
-                            encoding="utf-8")
     flagged = [(c, o) for c, o in zip(result.cases, result.outcomes, strict=True)
                if o.preventable or o.false_stop]
     commands = write_replays((c for c, _ in flagged), config, folder) if flagged else []

@@ -117,8 +117,17 @@ def test_progress_is_a_bar_on_a_terminal_and_ten_lines_in_a_log() -> None:
         bar = Progress(100, tty)
         bar(50)
         bar(100)
-    shown = os.read(controller, 4096).decode()
+    raw = b""
+    while True:  # all that was written: the terminal side is closed, so this ends in EIO
+        try:
+            data = os.read(controller, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        raw += data
     os.close(controller)
+    shown = raw.decode()
     assert shown.startswith("\r[" + "#" * 15 + "." * 15 + "] 50/100 runs")
     assert "\r[" + "#" * 30 + "] 100/100 runs" in shown
 
