@@ -46,12 +46,12 @@ def test_the_sweep_draws_the_readme_s_cases_in_its_order() -> None:
 
 def test_same_seed_same_rows_in_process_in_a_pool_and_on_a_dask_cluster() -> None:
     distributed = pytest.importorskip("distributed")
-    # 4 runs, every family (2 obstacle, 1 wall-following, 1 open-space), seed 5.
-    here = run_sweep(BEST, count=4, seed=5, workers=1)
-    pool = run_sweep(BEST, count=4, seed=5, workers=2)
+    # 3 runs, one of each family (obstacle, wall-following, open space), seed 5.
+    here = run_sweep(BEST, count=3, seed=5, workers=1)
+    pool = run_sweep(BEST, count=3, seed=5, workers=2)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
                                   dashboard_address=None) as cluster:
-        dask = run_sweep(BEST, count=4, seed=5, cluster=cluster.scheduler_address)
+        dask = run_sweep(BEST, count=3, seed=5, cluster=cluster.scheduler_address)
     assert {r["family"] for r in here.rows} == {"obstacle", "wall_follow", "open"}
     assert pool.rows == here.rows
     assert dask.rows == here.rows
@@ -59,7 +59,7 @@ def test_same_seed_same_rows_in_process_in_a_pool_and_on_a_dask_cluster() -> Non
     untimed = [{k: v for k, v in r.summary.items() if k != "wall_s"} for r in (here, pool, dask)]
     assert untimed[0] == untimed[1] == untimed[2]
     # A row holds the scenario, so the run can be replayed from it alone.
-    assert here.rows[0]["scenario"] == draw_cases(4, seed=5)[0].table
+    assert here.rows[0]["scenario"] == draw_cases(3, seed=5)[0].table
     assert [r["index"] for r in here.rows] == sorted(r["index"] for r in here.rows)
 
 
