@@ -5,6 +5,7 @@
     racecar sim [SCENARIO.toml | --suite seed]    run the simulator (lock-step, or --hil)
     racecar report RUN.mcap [RUN2.mcap ...]       score and summarise recorded runs
     racecar calibrate [--config PATH | --sim S]   measure the car's gains, delays and braking
+    racecar tune SPACE.toml [--trials N]          search config keys with Optuna (the `tune` extra)
 
 Exit codes (`racecar.errors`): 0 success, 1 a device could not be reached or answered wrongly
 (or the daemon failed), 2 a bad config or bad arguments. Errors are one line on stderr that
@@ -19,7 +20,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from racecar import calibrate_cli, check, daemon, report
+from racecar import calibrate_cli, check, daemon, report, tune
 from racecar.sim import cli as sim_cli
 
 
@@ -29,7 +30,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="more log output (repeat for more)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in (("check", check), ("run", daemon), ("sim", sim_cli), ("report", report),
-                         ("calibrate", calibrate_cli)):
+                         ("calibrate", calibrate_cli), ("tune", tune)):
         doc = (module.__doc__ or "").strip().splitlines()[0]
         p = sub.add_parser(name, help=doc, description=module.__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)

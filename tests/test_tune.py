@@ -1,0 +1,105 @@
+"""`racecar tune`: small studies run for real, on three rows of the seed suite and a few sweep runs.
+
+A study is resumed from its SQLite file by a second invocation; a space whose every setting
+fails a constraint reports that nothing feasible was found; the best trial's snippet loads
+with the normal config loader and gives the searched value; bad space files name the key.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import optuna
+import pytest
+
+from racecar import cli
+from racecar.config import load_config
+from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
+from racecar.tune_space import load_space
+
+# One row of each table: 8 s of Table I at 1.5 m/s, a wall at 45 degrees, a person at 1.5 m.
+TINY_TRIAL = """
+[trial]
+sweep_count = 3
+suite_rows = ["Left Side Fast", "wall 2.5 m/s +45 deg", "person 1 m/s at 1.5 m"]
+"""
+
+
+def write_space(tmp_path: Path, keys: str, name: str = "space") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(TINY_TRIAL + "[keys]\n" + keys)
+    return path
+
+
+def tune(space: Path, db: Path, trials: int, *extra: str) -> int:
+    return cli.main(["tune", str(space), "--storage", f"sqlite:///{db}", "--trials", str(trials),
+                     "--workers", "1", *extra])
+
+
+def test_a_study_resumes_from_its_file_and_its_snippet_loads(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    space = write_space(tmp_path, 'steering.max_rate_per_s = { float = [2.0, 4.0] }\n')
+    db = tmp_path / "tune.db"
+    assert tune(space, db, 2) == EXIT_OK
+    first = capsys.readouterr().out
+    assert "2 trials measured in all, 1 searched" in first
+    assert tune(space, db, 1) == EXIT_OK  # the same study, continued
+    out = capsys.readouterr().out
+    assert "3 trials measured in all, 2 searched" in out
+    study = optuna.load_study(study_name="space", storage=f"sqlite:///{db}")
+    trials = study.get_trials()
+    assert [t.number for t in trials] == [0, 1, 2]
+    # Trial 0 is the best preset, measured: its value is the one in config.toml (3.0).
+    assert trials[0].params == {"steering.max_rate_per_s": 3.0}
+    assert trials[0].user_attrs["reference"] is True
+    assert all(2.0 <= t.params["steering.max_rate_per_s"] <= 4.0 for t in trials[1:])
+    assert set(trials[0].constraints) == {"collisions_preventable", "false_stops",
+                                          "table_ii_out", "table_iii_out"}
+    assert "(the best preset): worst Table I score 0.99" in out
+    top = max(trials[1:], key=lambda t: t.value)
+    assert f"best feasible trial: {top.number}:" in out
+    assert "no worse than best on every constraint: yes" in out
+    assert f"steering.max_rate_per_s: 3.0 -> {top.params['steering.max_rate_per_s']!r}" in out
+    snippet = out.split("config snippet:\n")[1].split("\n\ndiff against best:")[0]
+    (tmp_path / "snippet.toml").write_text(snippet)
+    config = load_config(tmp_path / "snippet.toml")
+    assert config.steering.max_rate_per_s == top.params["steering.max_rate_per_s"]
+    assert config.wall_follow.lookahead_m == 0.9  # the rest is best's
+
+
+def test_a_space_of_only_unsafe_settings_reports_none_feasible(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # The gate believing the car brakes at 1-1.5 m/s^2 (the simulated car: 6) stops for the wall
+    # of Table II metres short of it: every searched trial breaks that row's bound.
+    space = write_space(tmp_path, 'safety.brake_decel_mps2 = { float = [1.0, 1.5] }\n', "slow")
+    assert tune(space, tmp_path / "tune.db", 3) == EXIT_FAILURE
+    out = capsys.readouterr().out
+    assert "3 trials measured in all, 2 searched, 0 of them feasible" in out
+    assert "no feasible setting found in the space" in out and "config snippet" not in out
+    study = optuna.load_study(study_name="slow", storage=f"sqlite:///{tmp_path / 'tune.db'}")
+    searched = study.get_trials()[1:]
+    assert all(t.constraints["table_ii_out"] == 1 for t in searched)
+    assert all(t.user_attrs["out_rows"] == ["wall 2.5 m/s +45 deg (trial 0)"] for t in searched)
+    assert study.get_trials()[0].constraints["table_ii_out"] == 0  # best keeps the bound
+
+
+@pytest.mark.parametrize(("keys", "named"), [
+    ('steering.max_rate_per_s = { float = [1.0, 50.0] }\n', "steering.max_rate_per_s = 50.0"),
+    ('steering.max_rate_pers = { float = [1.0, 5.0] }\n', "keys.steering.max_rate_pers"),
+    ('pid.kp = { float = [2.0, 1.0] }\n', "keys.pid.kp: float must be [low, high]"),
+    ('wall_follow.fit = { choice = ["ols"] }\n', "keys.wall_follow.fit: choice must include"),
+    ('drive.speed_mps = { float = [1.0, 2.0] }\n', "keys.drive.speed_mps"),
+])
+def test_a_bad_space_is_one_line_naming_the_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], keys: str, named: str) -> None:
+    space = write_space(tmp_path, keys)
+    assert tune(space, tmp_path / "tune.db", 1) == EXIT_CONFIG
+    err = capsys.readouterr().err.strip()
+    assert named in err and "\n" not in err and str(space) in err
+    assert not (tmp_path / "tune.db").exists()  # refused before any study was made
+
+
+def test_the_shipped_space_loads() -> None:
+    space = load_space(Path(cli.__file__).parent / "sim" / "tune_spaces" / "steering.toml")
+    assert [d.key.split(".")[0] for d in space.dimensions] == ["steering"] * 5
+    assert space.sweep_count == 100 and space.suite_rows == ()
