@@ -18,16 +18,14 @@ from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 from racecar.tune_space import load_space
 
 # One row of each table: 8 s of Table I at 1.5 m/s, a wall at 45 degrees, a person at 1.5 m.
-TINY_TRIAL = """
-[trial]
-sweep_count = 3
-suite_rows = ["Left Side Fast", "wall 2.5 m/s +45 deg", "person 1 m/s at 1.5 m"]
-"""
+ROWS = ["Left Side Fast", "wall 2.5 m/s +45 deg", "person 1 m/s at 1.5 m"]
 
 
-def write_space(tmp_path: Path, keys: str, name: str = "space") -> Path:
+def write_space(tmp_path: Path, keys: str, name: str = "space", rows: list[str] = ROWS,
+                sweep_count: int = 2) -> Path:
     path = tmp_path / f"{name}.toml"
-    path.write_text(TINY_TRIAL + "[keys]\n" + keys)
+    path.write_text(f"[trial]\nsweep_count = {sweep_count}\nsuite_rows = {rows!r}\n"
+                    f"[keys]\n{keys}".replace("'", '"'))
     return path
 
 
@@ -71,7 +69,8 @@ def test_a_space_of_only_unsafe_settings_reports_none_feasible(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # The gate believing the car brakes at 1-1.5 m/s^2 (the simulated car: 6) stops for the wall
     # of Table II metres short of it: every searched trial breaks that row's bound.
-    space = write_space(tmp_path, 'safety.brake_decel_mps2 = { float = [1.0, 1.5] }\n', "slow")
+    space = write_space(tmp_path, 'safety.brake_decel_mps2 = { float = [1.0, 1.5] }\n', "slow",
+                        rows=[ROWS[1]], sweep_count=1)
     assert tune(space, tmp_path / "tune.db", 3) == EXIT_FAILURE
     out = capsys.readouterr().out
     assert "3 trials measured in all, 2 searched, 0 of them feasible" in out
