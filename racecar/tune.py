@@ -8,12 +8,14 @@ Each trial runs the seed suite's rows and a fixed sweep subset with one config
 (`racecar.tune_objective`), the keys and ranges coming from the space file
 (`racecar.tune_space`). The constraints are Optuna's (`Trial.set_constraint`, which replaced
 `constraints_func` in Optuna 5): TPE samples away from infeasible trials, which still complete
-with their score, so it learns where the boundary is; pruning them would teach it nothing. Trial 0 of a new study is the `best` preset itself,
-enqueued, so the comparison with `best` is measured. The study lives in `--storage` (any
-Optuna database URL): running the command again continues it, and processes on several
-machines sharing one database share the study. At the end: the best feasible searched trial as
-a config snippet and as a diff against `best`, and whether it is no worse than `best` on every
-constraint. Needs the `tune` extra (Optuna); `--plot` also the `plot` extra.
+with their score, so it learns where the boundary is; pruning them would teach it nothing.
+Trial 0 of a new study is the `best` preset itself, enqueued, so the comparison with `best` is
+measured. The study lives in `--storage` (any Optuna database URL): running the command again
+continues it, and processes on several machines sharing one database share the study. At the
+end: the best feasible searched trial as a config snippet and as a diff against `best`, and
+whether it is no worse than `best` on every constraint. Exit 0 when a feasible searched trial
+exists, 1 when none does, 2 for a bad space or argument. Needs the `tune` extra (Optuna);
+`--plot` also the `plot` extra.
 
 This module owns the study and the command line; it does not run simulations itself.
 """
@@ -104,14 +106,16 @@ def open_study(space: Space, base: dict[str, Any], storage: str, name: str) -> A
 
     study = optuna.create_study(storage=storage, study_name=name, direction="maximize",
                                 load_if_exists=True)
-    described = json.dumps(space.describe(), sort_keys=True)
+    # Trials of one study must be comparable: the same space over the same car and task.
+    described = json.dumps({**space.describe(), "base": base}, sort_keys=True, default=str)
     stored = study.user_attrs.get("space")
     if stored is None:
         study.set_user_attr("space", described)
-        study.enqueue_trial(reference_values(space.dimensions, base), user_attrs={REFERENCE: True})
+        study.enqueue_trial(reference_values(space.dimensions, base), user_attrs={REFERENCE: True},
+                            skip_if_exists=True)  # two machines starting the study at once
     elif stored != described:
-        raise ConfigError(f"study {name!r} in {storage} was made with another space: give a "
-                          "new --study name")
+        raise ConfigError(f"study {name!r} in {storage} was made with another space or base "
+                          "config: give a new --study name")
     return study
 
 
