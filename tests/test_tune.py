@@ -2,20 +2,24 @@
 
 A study is resumed from its SQLite file by a second invocation; a space whose every setting
 fails a constraint reports that nothing feasible was found; the best trial's snippet loads
-with the normal config loader and gives the searched value; bad space files name the key.
+with the normal config loader and gives the searched value; bad space files name the key; and
+trial 0's config, best written out key by key, is the best preset exactly.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import tomllib
 from pathlib import Path
 
 import optuna
 import pytest
 
 from racecar import cli
-from racecar.config import load_config
+from racecar.config import REPO_CONFIG, load_config, parse_config
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
-from racecar.tune_space import load_space
+from racecar.presets import Preset
+from racecar.tune_space import best_table, load_space
 
 # One row of each table: 8 s of Table I at 1.5 m/s, a wall at 45 degrees, a person at 1.5 m.
 ROWS = ["Left Side Fast", "wall 2.5 m/s +45 deg", "person 1 m/s at 1.5 m"]
@@ -102,3 +106,15 @@ def test_the_shipped_space_loads() -> None:
     space = load_space(Path(cli.__file__).parent / "sim" / "tune_spaces" / "steering.toml")
     assert [d.key.split(".")[0] for d in space.dimensions] == ["steering"] * 5
     assert space.sweep_count == 100 and space.suite_rows == ()
+
+
+def test_trial_zero_is_the_best_preset_key_for_key() -> None:
+    base = tomllib.loads(REPO_CONFIG.read_text())
+    written_out = parse_config(best_table(base))
+    preset = parse_config({**base, "preset": "best"})
+    assert written_out.preset is Preset.CUSTOM
+    assert dataclasses.replace(written_out, preset=Preset.BEST) == preset
+    # Written out over a file whose controller keys are the seed's, it is still best.
+    seed_file = {**base, **{s: dict(base.get(s, {})) for s in ("pid", "wall_follow")}}
+    seed_file["pid"]["kp"], seed_file["wall_follow"]["fit"] = 0.8, "ols"
+    assert dataclasses.replace(parse_config(best_table(seed_file)), preset=Preset.BEST) == preset
