@@ -104,8 +104,13 @@ def open_study(space: Space, base: dict[str, Any], storage: str, name: str) -> A
     """Create or continue the study; a new one gets the `best` preset as trial 0."""
     import optuna
 
-    study = optuna.create_study(storage=storage, study_name=name, direction="maximize",
-                                load_if_exists=True)
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        study = optuna.create_study(storage=storage, study_name=name, direction="maximize",
+                                    load_if_exists=True)
+    except (ImportError, SQLAlchemyError) as err:  # no driver, a bad URL, no such server or file
+        raise ConfigError(f"--storage {storage}: {str(err).splitlines()[0]}") from None
     # Trials of one study must be comparable: the same space over the same car and task.
     described = json.dumps({**space.describe(), "base": base}, sort_keys=True, default=str)
     stored = study.user_attrs.get("space")

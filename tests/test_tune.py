@@ -102,6 +102,15 @@ def test_a_bad_space_is_one_line_naming_the_key(
     assert not (tmp_path / "tune.db").exists()  # refused before any study was made
 
 
+def test_a_storage_that_cannot_be_opened_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    space = write_space(tmp_path, 'steering.max_rate_per_s = { float = [2.0, 4.0] }\n')
+    assert cli.main(["tune", str(space), "--storage", f"sqlite:///{tmp_path}/no/dir/t.db"]) \
+        == EXIT_CONFIG
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("racecar tune: --storage sqlite:///") and "\n" not in err
+
+
 def test_the_shipped_space_loads() -> None:
     space = load_space(Path(cli.__file__).parent / "sim" / "tune_spaces" / "steering.toml")
     assert [d.key.split(".")[0] for d in space.dimensions] == ["steering"] * 5
