@@ -1,4 +1,12 @@
-"""End to end through real serial ports, and what the daemon costs meanwhile (issue 6, #1 and #2).
+"""End to end through real serial ports, the daemon beside the floor, and what each costs (issues 6, 18).
+
+Two contenders take turns on the same emulated devices and ptys, in one session, alternating
+A B A B for `--rounds` rounds: the floor (`benchmarks/floor.py`: blocking reads, the sums
+checked and the ranges decoded by our SCIP parser, a duty and a servo frame written; no
+control, no asyncio) and the daemon. Every figure is printed for both, with the ratio
+daemon/floor, pooled over the rounds and per round: on this shared VM an absolute tail is not a
+stable figure, a ratio measured side by side is. The floor's servo position is a function of
+the range straight to the left, so its commands are matched to scans as the daemon's are.
 
 The real daemon (`racecar run`, a subprocess) drives the emulated Hokuyo (UST-10LX, 1081 steps,
 MD at 40 Hz) and the emulated VESC, each behind a pseudo-terminal, exactly as on the bench
@@ -14,7 +22,7 @@ While it runs, this process's garbage collector is off (the emulators keep every
 
 Tagging. Every scan shows a left wall at one of K = 8 distances (0.55 .. 0.90 m, a fixed,
 non-monotone cycle), a right wall at 1.5 m and a wall 8 m ahead. The daemon runs a pure
-P wall follower (preset custom: ki = kd = 0, no speed adaptation) in a temporary config, so the
+P wall follower (preset custom, `[steering] law = "pid"`, ki = kd = 0, no speed adaptation) in a temporary config, so the
 steering, and with it the servo position on the wire, is a function of the scan alone: each
 distance gives its own servo value, 18 thousandths apart. The benchmark learns the servo value
 of each class from the run itself (majority over all commands) instead of predicting it, so a
@@ -36,9 +44,13 @@ channel: the case that costs (encoding on the daemon's loop, sending on the SDK'
 counts what it receives. Both need foxglove-sdk in the daemon's environment (the `live` extra),
 `watched` websockets here; both take effect once the daemon serves `[live_view]`.
 
-    .venv/bin/python benchmarks/e2e_latency.py [--scans 2000] [--live-view [idle|watched]]
+    .venv/bin/python benchmarks/e2e_latency.py [--scans 1000] [--rounds 3] [--no-floor]
+        [--live-view [idle|watched]] [--cprofile FILE] [--py-spy FILE] [--dump FILE]
 
-Prints the figures, then one JSON line. A script, not a test.
+Prints the figures, then one JSON line: the daemon's pooled figures at the top level (the keys
+`run_all.py` reads), the floor's under "floor", the ratios under "ratios", each run under
+"rounds". The profilers, the dump and the live view apply to the daemon's runs (FILE.N for
+round N when there are several). A script, not a test.
 """
 
 from __future__ import annotations
@@ -96,6 +108,8 @@ mode = "wall_follow"
 side = "left"
 speed_mps = 1.0
 desired_distance_m = 0.5
+[steering]
+law = "pid"
 [pid]
 kp = 0.3
 ki = 0.0
@@ -187,61 +201,81 @@ class Tagged:
         return ranges
 
 
-async def run(scans: int, workdir: Path, extra_env: dict[str, str],
-              py_spy: str | None = None, dump: str | None = None,
-              cprofile: str | None = None, live_view: str | None = None) -> dict[str, object]:
-    source = Tagged()
-    hokuyo = EmulatedHokuyo(MODEL, source=source)
-    vesc = EmulatedVesc(history_len=20 * (scans + WARMUP_SCANS) + 1000)
-    sent_s: list[float] = []  # sent_s[i]: when scan i's last byte was written
+class Session:
+    """The emulated devices and their ptys, served once for every run of the session: the
+    floor and the daemon take turns on the same ports (each stops the stream, QT, as it
+    exits, and the next one's start-up stops it again). `sent_s[i]` is when scan i's last
+    byte was written, over the whole session; scan i shows tag i % K."""
 
-    def flushed(t: float) -> None:
-        while len(sent_s) < hokuyo.counters.scans:
-            sent_s.append(t)
+    def __init__(self, workdir: Path, scans: int) -> None:
+        self.workdir = workdir
+        self.hokuyo = EmulatedHokuyo(MODEL, source=Tagged())
+        self.vesc = EmulatedVesc(history_len=20 * (scans + WARMUP_SCANS) + 1000)
+        self.sent_s: list[float] = []
+        self.lidar = PtyPort(self.hokuyo, link_dir=str(workdir), name="hokuyo",
+                             on_flushed=self._flushed)
+        self.vport = PtyPort(self.vesc, link_dir=str(workdir), name="vesc")
 
-    lidar = PtyPort(hokuyo, link_dir=str(workdir), name="hokuyo", on_flushed=flushed)
-    vport = PtyPort(vesc, link_dir=str(workdir), name="vesc")
-    lidar.plug()
-    vport.plug()
-    config = workdir / "config.toml"
-    config_text = CONFIG.format(lidar=lidar.path, vesc=vport.path)
-    live_port = free_port() if live_view else None
-    if live_port is not None:
-        config_text += LIVE_VIEW_CONFIG.format(port=live_port)
-    config.write_text(config_text)
-    log = open(workdir / "daemon.log", "wb")
-    profile = ["-m", "cProfile", "-o", cprofile] if cprofile else []  # deterministic, slower
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable, *profile, "-m", "racecar", "run", "--config", str(config),
-        stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log,
-        env=dict(os.environ, PYTHONUNBUFFERED="1", **extra_env), cwd=str(REPO))
-    spy = None
-    if py_spy:  # profile the daemon (py-spy from the venv; the cost figures then include it)
-        spy = await asyncio.create_subprocess_exec(
-            str(Path(sys.executable).parent / "py-spy"), "record", "--pid", str(proc.pid),
-            "--rate", "1000", "--format", "raw", "--output", py_spy,
-            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
-    received: Counter[str] = Counter()
-    watcher = None
-    if live_port is not None and live_view == "watched":
-        watcher = await asyncio.create_subprocess_exec(
-            sys.executable, __file__, "--watch-live-view", str(live_port),
-            stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE)
-    total = scans + WARMUP_SCANS
-    cpu0 = wall0 = None
-    # The emulators keep every command they hear (hundreds of thousands of objects by the
-    # end): the collector's full passes over them would stall this process's loop, and so the
-    # emulated lidar, by tens of ms. The instrument must not stall: no collection while it runs.
-    with without_gc_pauses():
-        deadline = time.monotonic() + total * 0.025 + 30.0
+    def _flushed(self, t: float) -> None:
+        while len(self.sent_s) < self.hokuyo.counters.scans:
+            self.sent_s.append(t)
+
+    def plug(self) -> None:
+        self.lidar.plug()
+        self.vport.plug()
+
+    def close(self) -> None:
+        self.lidar.close()
+        self.vport.close()
+
+    async def measure(self, kind: str, scans: int, py_spy: str | None = None,
+                      dump: str | None = None, cprofile: str | None = None,
+                      live_view: str | None = None) -> dict[str, object]:
+        """One run of `kind` ("floor" or "daemon"): warm-up, then `scans` scans measured."""
+        workdir, hokuyo, vesc = self.workdir, self.hokuyo, self.vesc
+        vesc.history.clear()
+        base = hokuyo.counters.scans  # scans before this run's: not its own
+        log_path = workdir / f"{kind}.log"
+        log = open(log_path, "wb")
+        live_port = None
+        if kind == "floor":
+            argv = [str(REPO / "benchmarks" / "floor.py"), "--lidar", self.lidar.path,
+                    "--vesc", self.vport.path, "--model", MODEL]
+        else:
+            config = workdir / "config.toml"
+            config_text = CONFIG.format(lidar=self.lidar.path, vesc=self.vport.path)
+            live_port = free_port() if live_view else None
+            if live_port is not None:
+                config_text += LIVE_VIEW_CONFIG.format(port=live_port)
+            config.write_text(config_text)
+            profile = ["-m", "cProfile", "-o", cprofile] if cprofile else []  # deterministic, slower
+            argv = [*profile, "-m", "racecar", "run", "--config", str(config)]
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, *argv, stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log,
+            env=dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO)), cwd=str(REPO))
+        spy = None
+        if py_spy:  # profile the process (py-spy from the venv; the cost figures then include it)
+            spy = await asyncio.create_subprocess_exec(
+                str(Path(sys.executable).parent / "py-spy"), "record", "--pid", str(proc.pid),
+                "--rate", "1000", "--format", "raw", "--output", py_spy,
+                stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+        received: Counter[str] = Counter()
+        watcher = None
+        if live_port is not None and live_view == "watched":
+            watcher = await asyncio.create_subprocess_exec(
+                sys.executable, __file__, "--watch-live-view", str(live_port),
+                stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE)
+        first, total = base + WARMUP_SCANS, base + WARMUP_SCANS + scans
+        cpu0 = wall0 = None
+        deadline = time.monotonic() + (total - base) * 0.025 + 30.0
         try:
             while hokuyo.counters.scans < total:
                 if proc.returncode is not None:
-                    raise RuntimeError(f"daemon exited {proc.returncode}: "
-                                       + (workdir / "daemon.log").read_text()[-2000:])
+                    raise RuntimeError(f"{kind} exited {proc.returncode}: "
+                                       + log_path.read_text()[-2000:])
                 if time.monotonic() > deadline:
-                    raise RuntimeError("timed out: " + (workdir / "daemon.log").read_text()[-2000:])
-                if cpu0 is None and hokuyo.counters.scans >= WARMUP_SCANS:
+                    raise RuntimeError(f"{kind} timed out: " + log_path.read_text()[-2000:])
+                if cpu0 is None and hokuyo.counters.scans >= first:
                     cpu0, wall0, scans0 = cpu_s(proc.pid), time.monotonic(), hokuyo.counters.scans
                 await asyncio.sleep(0.01)
             await asyncio.sleep(0.1)  # the last scan's command
@@ -261,101 +295,239 @@ async def run(scans: int, workdir: Path, extra_env: dict[str, str],
                     proc.kill()
                     await proc.wait()
             log.close()
-            lidar.close()
-            vport.close()
-    assert cpu0 is not None and wall0 is not None
+        assert cpu0 is not None and wall0 is not None
+        figures = self._latencies(first, total, list(vesc.history), dump)
+        # The daemon's own view (its status line, once a second): from the read that completed
+        # a scan to the command written, so the rest of the e2e figure is the ptys and wake-ups.
+        status = re.findall(r"latency median ([0-9.]+) ms, max ([0-9.]+) ms", log_path.read_text())
+        cpu = cpu1 - cpu0
+        return {
+            "kind": kind, **figures, **percentiles(figures["latencies_ms"]),  # type: ignore[arg-type]
+            "cpu_s": cpu, "window_scans": scans1 - scans0,
+            "cpu_ms_per_scan": cpu * 1e3 / (scans1 - scans0), "core_share": cpu / (wall1 - wall0),
+            "peak_rss_mb": rss, "window_s": wall1 - wall0,
+            "daemon_median_ms": float(np.median([float(m) for m, _ in status])) if status else None,
+            "daemon_max_ms": max(float(x) for _, x in status) if status else None,
+            "load_avg": os.getloadavg()[0],
+            "live_view": live_view, "live_view_messages": received["messages"],
+            "live_view_bytes": received["bytes"],
+        }
 
-    # Command = (first frame's read time, servo position); the motor frame comes first.
-    commands: list[tuple[float, float]] = []
-    motor_s: float | None = None
-    for t, command in vesc.history:
-        if isinstance(command, (SetDuty, SetRpm, SetCurrentBrake)):
-            motor_s = t
-        elif isinstance(command, SetServoPos) and motor_s is not None:
-            commands.append((motor_s, round(command.pos, 3)))
-            motor_s = None
-    sent = np.asarray(sent_s)
-    tags = np.arange(sent.size) % len(DISTANCES_M)
+    def _latencies(self, first: int, total: int, history: list[tuple[float, object]],
+                   dump: str | None) -> dict[str, object]:
+        """Match the run's commands to the scans they answer (see the module docstring)."""
+        # Command = (first frame's read time, servo position); the motor frame comes first.
+        commands: list[tuple[float, float]] = []
+        motor_s: float | None = None
+        for t, command in history:
+            if isinstance(command, (SetDuty, SetRpm, SetCurrentBrake)):
+                motor_s = t
+            elif isinstance(command, SetServoPos) and motor_s is not None:
+                commands.append((motor_s, round(command.pos, 3)))
+                motor_s = None
+        sent = np.asarray(self.sent_s)
+        tags = np.arange(sent.size) % len(DISTANCES_M)
 
-    def newest_before(t: float) -> int:
-        return int(np.searchsorted(sent, t, side="right")) - 1
+        def newest_before(t: float) -> int:
+            return int(np.searchsorted(sent, t, side="right")) - 1
 
-    votes: dict[float, Counter[int]] = {}
-    for t, servo in commands:
-        i = newest_before(t)
-        if i >= WARMUP_SCANS:
-            votes.setdefault(servo, Counter())[int(tags[i])] += 1
-    servo_class = {servo: c.most_common(1)[0][0] for servo, c in votes.items()
-                   if c.most_common(1)[0][1] >= 3}
-    if sorted(Counter(servo_class.values()).values(), reverse=True)[:1] != [1] or \
-            len(servo_class) != len(DISTANCES_M):
-        raise RuntimeError(f"scans are not told apart by their command: {votes}")
-    answered: dict[int, float] = {}
-    keepalives = unmatched = 0
-    for t, servo in commands:
-        klass = servo_class.get(servo)
-        i = newest_before(t)
-        if klass is None or i < 0:
-            unmatched += i >= WARMUP_SCANS  # before that: arming, brakes, no tag yet
-            continue
-        while i >= 0 and tags[i] != klass:
-            i -= 1
-        if i < WARMUP_SCANS:
-            continue
-        if i in answered:
-            keepalives += 1
-            continue
-        answered[i] = t - sent[i]
-    measured = range(WARMUP_SCANS, min(sent.size, total))
-    latencies = np.array([answered[i] for i in measured if i in answered]) * 1e3
-    # A scan that came over 3 periods (75 ms) after the one before it is stale to the daemon's
-    # supervisor, which brakes and re-arms after 10 healthy scans: the scans of that window are
-    # answered by a brake, by design. Such gaps are the emulator's (this process starved of
-    # CPU), so those scans are counted apart, as "held", not as skipped.
-    gaps = np.diff(sent, prepend=sent[0]) if sent.size else sent
-    held_until = -1
-    held = skipped = 0
-    for i in measured:
-        if gaps[i] > 3 * 0.025:
-            held_until = i + 12
-        if i not in answered:
-            if i <= held_until:
-                held += 1
-            else:
-                skipped += 1
-    # The daemon's own view (its status line, once a second): from the read that completed a
-    # scan to the command written, so the rest of the e2e figure is the ptys and the wake-ups.
-    status = re.findall(r"latency median ([0-9.]+) ms, max ([0-9.]+) ms",
-                        (workdir / "daemon.log").read_text())
-    if dump:
-        Path(dump).write_text(json.dumps({"sent_s": sent.tolist(), "history": [
-            (t, type(c).__name__, str(c)) for t, c in vesc.history], "latency_s": {
-            str(i): answered[i] for i in measured if i in answered}}))
-    cpu = cpu1 - cpu0
-    window_scans = scans1 - scans0
+        votes: dict[float, Counter[int]] = {}
+        for t, servo in commands:
+            i = newest_before(t)
+            if i >= first:
+                votes.setdefault(servo, Counter())[int(tags[i])] += 1
+        servo_class = {servo: c.most_common(1)[0][0] for servo, c in votes.items()
+                       if c.most_common(1)[0][1] >= 3}
+        if sorted(Counter(servo_class.values()).values(), reverse=True)[:1] != [1] or \
+                len(servo_class) != len(DISTANCES_M):
+            raise RuntimeError(f"scans are not told apart by their command: {votes}")
+        answered: dict[int, float] = {}
+        keepalives = unmatched = 0
+        for t, servo in commands:
+            klass = servo_class.get(servo)
+            i = newest_before(t)
+            if klass is None or i < 0:
+                unmatched += i >= first  # before that: arming, brakes, no tag yet
+                continue
+            while i >= 0 and tags[i] != klass:
+                i -= 1
+            if i < first:
+                continue
+            if i in answered:
+                keepalives += 1
+                continue
+            answered[i] = t - sent[i]
+        measured = range(first, min(sent.size, total))
+        latencies = np.array([answered[i] for i in measured if i in answered]) * 1e3
+        # A scan that came over 3 periods (75 ms) after the one before it is stale to the
+        # daemon's supervisor, which brakes and re-arms after 10 healthy scans: the scans of
+        # that window are answered by a brake, by design. Such gaps are the emulator's (this
+        # process starved of CPU), so those scans are counted apart, as "held", not skipped.
+        gaps = np.diff(sent, prepend=sent[0]) if sent.size else sent
+        held_until = -1
+        held = skipped = 0
+        for i in measured:
+            if gaps[i] > 3 * 0.025:
+                held_until = i + 12
+            if i not in answered:
+                if i <= held_until:
+                    held += 1
+                else:
+                    skipped += 1
+        if dump:
+            Path(dump).write_text(json.dumps({"sent_s": sent[first:total].tolist(), "history": [
+                (t, type(c).__name__, str(c)) for t, c in history], "latency_s": {
+                str(i): answered[i] for i in measured if i in answered}}))
+        window = gaps[first:total]
+        return {
+            "scans": len(measured), "latencies_ms": latencies, "skipped": skipped,
+            "held_after_emulator_stall": held,
+            "emulator_late_scans": int((window > 1.5 * 0.025).sum()),
+            "emulator_worst_gap_ms": float(window.max() * 1e3),
+            "keepalives": keepalives, "unmatched_commands": unmatched,
+        }
+
+
+def summary(runs: list[dict[str, object]]) -> dict[str, object]:
+    """The runs of one kind pooled: every latency together, CPU over all their windows."""
+    latencies = np.concatenate([r["latencies_ms"] for r in runs])  # type: ignore[misc]
+    cpu = sum(float(r["cpu_s"]) for r in runs)  # type: ignore[arg-type]
+    wall = sum(float(r["window_s"]) for r in runs)  # type: ignore[arg-type]
+    window_scans = sum(int(r["window_scans"]) for r in runs)  # type: ignore[call-overload]
+    medians = [r["daemon_median_ms"] for r in runs if r["daemon_median_ms"] is not None]
+    maxima = [r["daemon_max_ms"] for r in runs if r["daemon_max_ms"] is not None]
     return {
-        "scans": len(measured), "answered": int(latencies.size), "skipped": skipped,
-        "held_after_emulator_stall": held,
-        "emulator_late_scans": int((gaps[WARMUP_SCANS:] > 1.5 * 0.025).sum()),
-        "emulator_worst_gap_ms": float(gaps[WARMUP_SCANS:].max() * 1e3),
-        "keepalives": keepalives, "unmatched_commands": unmatched,
-        "p50_ms": float(np.percentile(latencies, 50)), "p99_ms": float(np.percentile(latencies, 99)),
-        "p999_ms": float(np.percentile(latencies, 99.9)), "max_ms": float(latencies.max()),
+        "runs": len(runs),
+        **{key: sum(int(r[key]) for r in runs)  # type: ignore[call-overload]
+           for key in ("scans", "skipped", "held_after_emulator_stall", "emulator_late_scans",
+                       "keepalives", "unmatched_commands", "live_view_messages",
+                       "live_view_bytes")},
+        "answered": int(latencies.size),
+        "emulator_worst_gap_ms": max(float(r["emulator_worst_gap_ms"]) for r in runs),  # type: ignore[arg-type]
+        **percentiles(latencies),
         "mean_ms": float(latencies.mean()),
-        "cpu_ms_per_scan": cpu * 1e3 / window_scans, "core_share": cpu / (wall1 - wall0),
-        "peak_rss_mb": rss, "window_s": wall1 - wall0,
-        "daemon_median_ms": float(np.median([float(m) for m, _ in status])) if status else None,
-        "daemon_max_ms": max(float(x) for _, x in status) if status else None,
-        "load_avg": os.getloadavg()[0],
-        "live_view": live_view, "live_view_messages": received["messages"],
-        "live_view_bytes": received["bytes"],
+        "cpu_ms_per_scan": cpu * 1e3 / window_scans, "core_share": cpu / wall,
+        "peak_rss_mb": max(float(r["peak_rss_mb"]) for r in runs),  # type: ignore[arg-type]
+        "window_s": wall,
+        "daemon_median_ms": float(np.median(medians)) if medians else None,
+        "daemon_max_ms": max(maxima) if maxima else None,
+        "load_avg": float(np.mean([r["load_avg"] for r in runs])),
+        "live_view": runs[0]["live_view"],
     }
+
+
+def percentiles(latencies_ms: np.ndarray) -> dict[str, float]:
+    return {"p50_ms": float(np.percentile(latencies_ms, 50)),
+            "p99_ms": float(np.percentile(latencies_ms, 99)),
+            "p999_ms": float(np.percentile(latencies_ms, 99.9)),
+            "max_ms": float(latencies_ms.max())}
+
+
+async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, py_spy: str | None,
+                    dump: str | None, cprofile: str | None,
+                    live_view: str | None) -> list[dict[str, object]]:
+    """`rounds` rounds of the floor then the daemon (A B A B ...) on one session's devices;
+    the profilers, the dump and the live view are the daemon's (FILE.N for round N)."""
+    session = Session(workdir, scans)
+    session.plug()
+    runs = []
+    # The emulators keep every command they hear (hundreds of thousands of objects by the
+    # end): the collector's full passes over them would stall this process's loop, and so the
+    # emulated lidar, by tens of ms. The instrument must not stall: no collection while it runs.
+    try:
+        with without_gc_pauses():
+            for n in range(rounds):
+                suffix = "" if rounds == 1 else f".{n + 1}"
+                if floor:
+                    runs.append(await session.measure("floor", scans))
+                runs.append(await session.measure(
+                    "daemon", scans, py_spy=py_spy and py_spy + suffix,
+                    dump=dump and dump + suffix, cprofile=cprofile and cprofile + suffix,
+                    live_view=live_view))
+                for r in runs[-2 if floor else -1:]:
+                    r["round"] = n + 1
+                    print(f"  round {n + 1} {r['kind']:6s} p50 {r['p50_ms']:.3f} ms, "
+                          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, "
+                          f"{r['cpu_ms_per_scan']:.3f} ms CPU/scan ({r['core_share']:.1%}), "
+                          f"load {r['load_avg']:.2f}", file=sys.stderr, flush=True)
+    finally:
+        session.close()
+    return runs
+
+
+def rounded(figures: dict[str, object]) -> dict[str, object]:
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in figures.items()
+            if not isinstance(v, np.ndarray)}
+
+
+ROWS = (("p50_ms", "median, ms", 3), ("p99_ms", "p99, ms", 3), ("p999_ms", "p99.9, ms", 3),
+        ("max_ms", "max, ms", 3), ("cpu_ms_per_scan", "CPU per scan, ms", 3))
+
+
+def report(runs: list[dict[str, object]], rounds: int, scans: int) -> dict[str, object]:
+    """Print the floor and the daemon side by side; return the JSON line's figures."""
+    daemon = summary([r for r in runs if r["kind"] == "daemon"])
+    floor_runs = [r for r in runs if r["kind"] == "floor"]
+    floor = summary(floor_runs) if floor_runs else None
+    print(f"e2e, {MODEL} 1081 steps at 40 Hz through ptys: {rounds} round(s) of "
+          f"{'the floor then the daemon' if floor else 'the daemon'}, {scans} scans each after "
+          f"{WARMUP_SCANS} warm-up; last scan byte -> first command byte, pooled over the rounds")
+    ratios: dict[str, float] = {}
+    if floor is not None:
+        print(f"  {'':22s} {'floor':>10s} {'daemon':>10s} {'daemon/floor':>13s}")
+        for key, name, digits in ROWS:
+            f, d = float(floor[key]), float(daemon[key])  # type: ignore[arg-type]
+            ratios[key] = d / f
+            print(f"  {name:22s} {f:10.{digits}f} {d:10.{digits}f} {d / f:12.2f}x")
+        f, d = float(floor["core_share"]), float(daemon["core_share"])  # type: ignore[arg-type]
+        ratios["core_share"] = d / f
+        print(f"  {'share of one core':22s} {f:10.2%} {d:10.2%} {d / f:12.2f}x")
+        for key in ("skipped", "keepalives"):
+            print(f"  {key:22s} {floor[key]:10d} {daemon[key]:10d}")
+        # Each round's pair ran minutes apart at most: its ratio is the least noisy figure.
+        for key in ("p50_ms", "p99_ms"):
+            pairs = [float(d[key]) / float(f[key])  # type: ignore[arg-type]
+                     for f, d in zip(floor_runs, [r for r in runs if r["kind"] == "daemon"])]
+            ratios[f"{key}_per_round"] = pairs  # type: ignore[assignment]
+            print(f"  daemon/floor {key[:-3]} per round: "
+                  + ", ".join(f"{x:.2f}x" for x in pairs))
+        print(f"  goals (issue 18): median <= 1.5x the floor's: {ratios['p50_ms']:.2f}x; p99 <= 1.2x "
+              f"in a quiet run: {ratios['p99_ms']:.2f}x; CPU < 5 % of a core: "
+              f"{float(daemon['core_share']):.2%}")  # type: ignore[arg-type]
+    else:
+        print(f"  daemon: p50 {daemon['p50_ms']:.3f} ms, p99 {daemon['p99_ms']:.3f} ms, "
+              f"p99.9 {daemon['p999_ms']:.3f} ms, max {daemon['max_ms']:.3f} ms, "
+              f"{daemon['cpu_ms_per_scan']:.3f} ms CPU per scan, "
+              f"{float(daemon['core_share']):.2%} of one core")  # type: ignore[arg-type]
+    print(f"  daemon: skipped {daemon['skipped']} of {daemon['scans']} scans; "
+          f"{daemon['keepalives']} keep-alives, {daemon['unmatched_commands']} unmatched "
+          f"commands; peak RSS {daemon['peak_rss_mb']:.1f} MB")
+    print(f"  the emulator (this process) sent {daemon['emulator_late_scans']} scans over 1.5 "
+          f"periods late during the daemon's runs (worst gap {daemon['emulator_worst_gap_ms']:.1f} "
+          f"ms); {daemon['held_after_emulator_stall']} scans were answered by the supervisor's "
+          f"brake after a gap over 75 ms")
+    if daemon["daemon_median_ms"] is not None:
+        print(f"  the daemon's own status lines (read done -> command written): median of the "
+              f"per-second medians {daemon['daemon_median_ms']:.2f} ms, worst max "
+              f"{daemon['daemon_max_ms']:.2f} ms")
+    print(f"  load average (1 min) at the end of each run: "
+          + ", ".join(f"{r['kind']} {r['load_avg']:.2f}" for r in runs)
+          + f", on {os.cpu_count()} CPUs")
+    if daemon["live_view"]:
+        print(f"  live view {daemon['live_view']}: the client received "
+              f"{daemon['live_view_messages']} messages, {daemon['live_view_bytes']} bytes")
+    return {**rounded(daemon), "floor": rounded(floor) if floor else None, "ratios": ratios,
+            "rounds": [rounded({k: r[k] for k in ("round", "kind", "p50_ms", "p99_ms", "p999_ms",
+                                                   "cpu_ms_per_scan", "core_share", "load_avg")})
+                       for r in runs]}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scans", type=int, default=2000, help="measured scans (after warm-up)")
-    parser.add_argument("--keep", action="store_true", help="keep the work folder (daemon log)")
+    parser.add_argument("--scans", type=int, default=1000, help="measured scans per run (after warm-up)")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of floor then daemon")
+    parser.add_argument("--no-floor", action="store_true", help="the daemon's runs only")
+    parser.add_argument("--keep", action="store_true", help="keep the work folder (the logs)")
     parser.add_argument("--py-spy", metavar="FILE", help="record a py-spy profile (raw) of the daemon")
     parser.add_argument("--cprofile", metavar="FILE", help="run the daemon under cProfile")
     parser.add_argument("--dump", metavar="FILE", help="write every scan's send time and latency (JSON)")
@@ -368,35 +540,17 @@ def main() -> None:
         watch_live_view(args.watch_live_view)
         return
     workdir = Path(tempfile.mkdtemp(prefix="racecar-e2e-"))
-    r = asyncio.run(run(args.scans, workdir, {}, args.py_spy, args.dump, args.cprofile,
-                        args.live_view))
-    print(f"e2e, {MODEL} 1081 steps at 40 Hz through ptys, {r['scans']} scans after "
-          f"{WARMUP_SCANS} warm-up")
-    print(f"  last scan byte -> first command byte: p50 {r['p50_ms']:.3f} ms, "
-          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, max {r['max_ms']:.3f} ms")
-    print(f"  skipped {r['skipped']} of {r['scans']} scans; {r['keepalives']} keep-alives, "
-          f"{r['unmatched_commands']} unmatched commands")
-    print(f"  the emulator (this process) sent {r['emulator_late_scans']} scans over 1.5 periods "
-          f"late (worst gap {r['emulator_worst_gap_ms']:.1f} ms); {r['held_after_emulator_stall']} "
-          f"scans were answered by the supervisor's brake after a gap over 75 ms")
-    print(f"  daemon: {r['cpu_ms_per_scan']:.3f} ms CPU per scan, {r['core_share']:.1%} of one "
-          f"core at 40 Hz, peak RSS {r['peak_rss_mb']:.1f} MB")
-    if r["daemon_median_ms"] is not None:
-        print(f"  the daemon's own status lines (read done -> command written): median of the "
-              f"per-second medians {r['daemon_median_ms']:.2f} ms, worst max {r['daemon_max_ms']:.2f} ms")
-    print(f"  load average (1 min) at the end: {r['load_avg']:.2f} on {os.cpu_count()} CPUs")
-    if args.live_view:
-        print(f"  live view {args.live_view}: the client received {r['live_view_messages']} "
-              f"messages, {r['live_view_bytes']} bytes")
+    runs = asyncio.run(alternate(workdir, args.rounds, args.scans, not args.no_floor,
+                                 args.py_spy, args.dump, args.cprofile, args.live_view))
+    figures = report(runs, args.rounds, args.scans)
     if args.keep:
-        print(f"  log: {workdir / 'daemon.log'}")
+        print(f"  logs: {workdir}")
     else:
         for p in workdir.iterdir():
             p.unlink()
         workdir.rmdir()
-    print(json.dumps({"benchmark": "e2e_latency", **{k: round(v, 4) if isinstance(v, float) else v
-                                                      for k, v in r.items()},
-                      "cpus": os.cpu_count(), "python": platform.python_version()}))
+    print(json.dumps({"benchmark": "e2e_latency", **figures, "cpus": os.cpu_count(),
+                      "python": platform.python_version()}))
 
 
 if __name__ == "__main__":
