@@ -228,10 +228,12 @@ class Session:
         self.lidar.close()
         self.vport.close()
 
-    async def measure(self, kind: str, scans: int, py_spy: str | None = None,
+    async def measure(self, kind: str, scans: int, peer: Path | None = None,
+                      py_spy: str | None = None,
                       dump: str | None = None, cprofile: str | None = None,
                       live_view: str | None = None) -> dict[str, object]:
-        """One run of `kind` ("floor" or "daemon"): warm-up, then `scans` scans measured."""
+        """One run of `kind` ("floor", "daemon", or "peer": the daemon of the tree `peer`):
+        warm-up, then `scans` scans measured."""
         workdir, hokuyo, vesc = self.workdir, self.hokuyo, self.vesc
         vesc.history.clear()
         base = hokuyo.counters.scans  # scans before this run's: not its own
@@ -250,9 +252,10 @@ class Session:
             config.write_text(config_text)
             profile = ["-m", "cProfile", "-o", cprofile] if cprofile else []  # deterministic, slower
             argv = [*profile, "-m", "racecar", "run", "--config", str(config)]
+        tree = peer if kind == "peer" and peer is not None else REPO
         proc = await asyncio.create_subprocess_exec(
             sys.executable, *argv, stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log,
-            env=dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO)), cwd=str(REPO))
+            env=dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(tree)), cwd=str(tree))
         spy = None
         if py_spy:  # profile the process (py-spy from the venv; the cost figures then include it)
             spy = await asyncio.create_subprocess_exec(
@@ -423,11 +426,12 @@ def percentiles(latencies_ms: np.ndarray) -> dict[str, float]:
             "max_ms": float(latencies_ms.max())}
 
 
-async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, py_spy: str | None,
-                    dump: str | None, cprofile: str | None,
+async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, peer: Path | None,
+                    py_spy: str | None, dump: str | None, cprofile: str | None,
                     live_view: str | None) -> list[dict[str, object]]:
-    """`rounds` rounds of the floor then the daemon (A B A B ...) on one session's devices;
-    the profilers, the dump and the live view are the daemon's (FILE.N for round N)."""
+    """`rounds` rounds of the floor then the daemon (A B A B ...) on one session's devices,
+    and the peer tree's daemon after them if there is one (A B C A B C ...); the profilers,
+    the dump and the live view are the daemon's (FILE.N for round N)."""
     session = Session(workdir, scans)
     session.plug()
     runs = []
@@ -444,7 +448,9 @@ async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, py_spy:
                     "daemon", scans, py_spy=py_spy and py_spy + suffix,
                     dump=dump and dump + suffix, cprofile=cprofile and cprofile + suffix,
                     live_view=live_view))
-                for r in runs[-2 if floor else -1:]:
+                if peer is not None:
+                    runs.append(await session.measure("peer", scans, peer))
+                for r in runs[-(1 + floor + (peer is not None)):]:
                     r["round"] = n + 1
                     print(f"  round {n + 1} {r['kind']:6s} p50 {r['p50_ms']:.3f} ms, "
                           f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, "
@@ -467,6 +473,8 @@ ROWS = (("p50_ms", "median, ms", 3), ("p99_ms", "p99, ms", 3), ("p999_ms", "p99.
 def report(runs: list[dict[str, object]], rounds: int, scans: int) -> dict[str, object]:
     """Print the floor and the daemon side by side; return the JSON line's figures."""
     daemon = summary([r for r in runs if r["kind"] == "daemon"])
+    peer_runs = [r for r in runs if r["kind"] == "peer"]
+    peer = summary(peer_runs) if peer_runs else None
     floor_runs = [r for r in runs if r["kind"] == "floor"]
     floor = summary(floor_runs) if floor_runs else None
     print(f"e2e, {MODEL} 1081 steps at 40 Hz through ptys: {rounds} round(s) of "
@@ -491,6 +499,11 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int) -> dict[str, 
             ratios[f"{key}_per_round"] = pairs  # type: ignore[assignment]
             print(f"  daemon/floor {key[:-3]} per round: "
                   + ", ".join(f"{x:.2f}x" for x in pairs))
+        if peer is not None:
+            print("  the peer tree's daemon, and its ratio to the floor: " + ", ".join(
+                f"{name} {float(peer[key]):.3f} ({float(peer[key]) / float(floor[key]):.2f}x)"  # type: ignore[arg-type]
+                for key, name, _ in ROWS)
+                + f", {float(peer['core_share']):.2%} of a core")  # type: ignore[arg-type]
         print(f"  goals (issue 18): median <= 1.5x the floor's: {ratios['p50_ms']:.2f}x; p99 <= 1.2x "
               f"in a quiet run: {ratios['p99_ms']:.2f}x; CPU < 5 % of a core: "
               f"{float(daemon['core_share']):.2%}")  # type: ignore[arg-type]
@@ -516,7 +529,8 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int) -> dict[str, 
     if daemon["live_view"]:
         print(f"  live view {daemon['live_view']}: the client received "
               f"{daemon['live_view_messages']} messages, {daemon['live_view_bytes']} bytes")
-    return {**rounded(daemon), "floor": rounded(floor) if floor else None, "ratios": ratios,
+    return {**rounded(daemon), "floor": rounded(floor) if floor else None,
+            "peer": rounded(peer) if peer else None, "ratios": ratios,
             "rounds": [rounded({k: r[k] for k in ("round", "kind", "p50_ms", "p99_ms", "p999_ms",
                                                    "cpu_ms_per_scan", "core_share", "load_avg")})
                        for r in runs]}
@@ -527,6 +541,9 @@ def main() -> None:
     parser.add_argument("--scans", type=int, default=1000, help="measured scans per run (after warm-up)")
     parser.add_argument("--rounds", type=int, default=3, help="rounds of floor then daemon")
     parser.add_argument("--no-floor", action="store_true", help="the daemon's runs only")
+    parser.add_argument("--peer", type=Path, metavar="TREE",
+                        help="also run the daemon of another source tree each round (a lever's "
+                             "before and after, alternating in one session)")
     parser.add_argument("--keep", action="store_true", help="keep the work folder (the logs)")
     parser.add_argument("--py-spy", metavar="FILE", help="record a py-spy profile (raw) of the daemon")
     parser.add_argument("--cprofile", metavar="FILE", help="run the daemon under cProfile")
@@ -541,7 +558,7 @@ def main() -> None:
         return
     workdir = Path(tempfile.mkdtemp(prefix="racecar-e2e-"))
     runs = asyncio.run(alternate(workdir, args.rounds, args.scans, not args.no_floor,
-                                 args.py_spy, args.dump, args.cprofile, args.live_view))
+                                 args.peer, args.py_spy, args.dump, args.cprofile, args.live_view))
     figures = report(runs, args.rounds, args.scans)
     if args.keep:
         print(f"  logs: {workdir}")
