@@ -226,6 +226,8 @@ class Hokuyo:
     Args:
         url: pyserial URL of the sensor.
         on_scan: called with every scan as it arrives, in the event loop; keep it short.
+        on_scans_read: called once the scans of one read (a wake-up's backlog, drained) have
+            all gone to `on_scan`: where the consumer acts on the newest, in the same callback.
         on_state: called with (state, reason) on every change, at the moment it happens.
         stall_timeout_s: no scan for this long means LOST; default `stall_periods` scan
             periods from PP (the daemon brakes sooner on its own; this decides when to reopen).
@@ -235,6 +237,7 @@ class Hokuyo:
     """
 
     def __init__(self, url: str, *, on_scan: Callable[[Scan], None],
+                 on_scans_read: Callable[[], None] | None = None,
                  on_state: Callable[[LinkState, str], None] | None = None,
                  settings: StreamSettings = StreamSettings(), baudrate: int = DEFAULT_BAUDRATE,
                  answer_timeout_s: float = 1.0, stall_timeout_s: float | None = None,
@@ -245,6 +248,7 @@ class Hokuyo:
             raise ValueError(f"status_poll_s must be positive or None, got {status_poll_s}")
         self._url = url
         self._on_scan = on_scan
+        self._on_scans_read = on_scans_read
         self._on_state = on_state
         self._settings = settings
         self._baudrate = baudrate
@@ -323,7 +327,8 @@ class Hokuyo:
 
     async def _stream_once(self) -> Link:
         link = self._link = await Link.open(self._url, self._baudrate, self._on_scan,
-                                             self._link_lost, self._base.scans)
+                                             self._link_lost, self._base.scans,
+                                             self._on_scans_read)
         self.version, self.params = await link.start(self._settings, self._answer_timeout_s)
         if link.status_unknown:  # II at start-up proved nothing; the stream is judged anyway
             self._unknown.seen(link.status_problem, link.status_problem)

@@ -3,7 +3,8 @@ status rule it applies. `drivers.hokuyo` builds its session and its supervised d
 
 What it owns: reading the port (a tty hands over at most 4 KiB a read, so a backlog is drained
 in one wake-up), the start-up sequence (see `drivers.hokuyo`'s docstring), matching each reply
-to the command awaiting its echo, handing scans on as they complete, the stall watchdog, and
+to the command awaiting its echo, handing scans on as they complete (and saying when a read's
+scans have all been handed on, so the consumer can act on the newest), the stall watchdog, and
 `II`'s STAT verdict. What it must not do: decide when to reconnect, or what the car does with
 a scan.
 """
@@ -93,9 +94,10 @@ class Link(asyncio.Protocol):
     """One open port: the parser, the command awaiting its echo, the stream and its watchdog."""
 
     def __init__(self, on_scan: Callable[[Scan], None], on_lost: Callable[[str], None],
-                 first_seq: int) -> None:
+                 first_seq: int, on_scans_read: Callable[[], None] | None = None) -> None:
         self._loop = asyncio.get_running_loop()
         self._on_scan = on_scan
+        self._on_scans_read = on_scans_read
         self._on_lost = on_lost
         self.parser = ScipParser()
         self.next_seq = first_seq
@@ -120,8 +122,9 @@ class Link(asyncio.Protocol):
 
     @classmethod
     async def open(cls, url: str, baudrate: int, on_scan: Callable[[Scan], None],
-                   on_lost: Callable[[str], None], first_seq: int = 0) -> Link:
-        link = cls(on_scan, on_lost, first_seq)
+                   on_lost: Callable[[str], None], first_seq: int = 0,
+                   on_scans_read: Callable[[], None] | None = None) -> Link:
+        link = cls(on_scan, on_lost, first_seq, on_scans_read)
         try:
             await serial_asyncio_fast.create_serial_connection(
                 link._loop, lambda: link, url, baudrate=baudrate,
@@ -143,6 +146,7 @@ class Link(asyncio.Protocol):
         self._made.set_result(None)
 
     def data_received(self, data: bytes) -> None:
+        scans = self.scans
         for _ in range(_DRAIN_READS):
             host_time_s = time.monotonic()
             self.parser.feed(data)
@@ -152,10 +156,15 @@ class Link(asyncio.Protocol):
             # slow control step, one read per turn of the loop would fall behind a 132 KB/s
             # stream for good. Take the backlog now, so the newest scan is the one kept.
             if len(data) < _TTY_READ_BYTES:
-                return
+                break
             data = self._read_waiting()
             if not data:
-                return
+                break
+        # The backlog is read: the consumer acts on the newest scan now, in this callback,
+        # not a turn of the loop later. Not guarded: a consumer's bug reaches the loop's
+        # exception handler (the daemon's brakes and exits), as it did from a later turn.
+        if self.scans != scans and self._on_scans_read is not None:
+            self._on_scans_read()
 
     def _read_waiting(self) -> bytes:
         """What else has arrived, without waiting; b"" if nothing (or the port failed: the

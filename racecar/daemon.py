@@ -19,8 +19,9 @@ keep-alive. A `Director` (`racecar calibrate`) takes the joystick's place the sa
 The sinks (`Recorder`, `LiveView`) only take references to immutable values; their own threads
 do the work, so they cannot stall the loop.
 
-Every scan is handled as it arrives; scans that arrive while one is waiting replace it, so the
-newest data always wins and latency never builds up. Whatever goes wrong ends in a brake: a lost
+Every scan is handled in the read callback that completed it, once that read's backlog is
+drained (`on_scans_read`), not a turn of the loop later; older scans of the same backlog are
+replaced by the newest (counted), so the newest data always wins and latency never builds up. Whatever goes wrong ends in a brake: a lost
 or stale lidar, a lost VESC (nothing to brake with then, but the daemon keeps reopening it), a
 signal, or an unhandled exception, after which the process exits 1 so systemd restarts it.
 """
@@ -171,7 +172,8 @@ class Daemon:
 
     def _start_lidar(self) -> None:
         cfg = self._config.lidar
-        self._lidar = Hokuyo(cfg.port, on_scan=self._on_scan, on_state=self._on_lidar_state,
+        self._lidar = Hokuyo(cfg.port, on_scan=self._on_scan, on_scans_read=self._process,
+                             on_state=self._on_lidar_state,
                              settings=StreamSettings(detection_range_m=cfg.detection_range_m),
                              baudrate=cfg.baudrate, answer_timeout_s=cfg.answer_timeout_s,
                              stall_periods=cfg.stall_timeout_scans,
@@ -333,11 +335,10 @@ class Daemon:
             sink.scan(scan)
         if self._pending is not None:
             self._status.replaced += 1
-        else:
-            asyncio.get_running_loop().call_soon(self._process)
         self._pending = scan
 
     def _process(self) -> None:
+        """The newest scan of a read, once the read's backlog is drained (`on_scans_read`)."""
         scan, self._pending = self._pending, None
         if scan is None or self._motor is None:
             return
