@@ -3,23 +3,28 @@
 serial_asyncio_fast makes the port non-blocking, and pyserial's write then retries EAGAIN in a
 busy loop without end: a port that stops taking bytes (a device that no longer drains its USB
 endpoint, a UART adapter flow-stopped by XOFF) froze the whole event loop inside one write,
-with no scan read and no brake sent. So a write to an empty transport first asks the kernel
-whether the port can take a byte; if not, the transport is aborted (the driver's
-`connection_lost` follows, and it reopens the port as after an unplug) and `DeviceLostError`
-is raised. A healthy port never comes near it: its kernel buffer holds seconds of this
-project's traffic. A pyserial write timeout would not do: pyserial checks it after a write
-that succeeded too, so a stall of this VM longer than the timeout fails a good write.
+with no scan read and no brake sent. So a write to an empty transport goes to the port's file
+descriptor itself, once, non-blocking: a port that takes none of the bytes (EAGAIN), or only
+part of them (its buffer is full: it is not being drained), is aborted (the driver's
+`connection_lost` follows, and it reopens the port as after an unplug) and `DeviceLostError` is
+raised. A healthy port never comes near it: its kernel buffer holds seconds of this project's
+traffic. The same write is also the cheap one: pyserial's adds a select() after every write,
+and a poll() here asked the kernel first; one os.write is all a frame needs. A write that fails
+otherwise (EIO: the device went away before its hang-up was read) is handed to the transport,
+whose own write fails the same way and reports it as a lost port (`racecar.daemon`). A pyserial
+write timeout would not do: pyserial checks it after a write that succeeded too, so a stall of
+this VM longer than the timeout fails a good write.
 
 Data behind already-buffered bytes is only appended (the transport writes it when the port is
 writable), and TCP (an Ethernet Hokuyo) runs on asyncio's own socket transport, which buffers
-instead of spinning: neither needs the check.
+instead of spinning: neither takes the direct write.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import select
+import os
 
 from drivers.errors import DeviceLostError
 
@@ -27,15 +32,22 @@ _LOGGER = logging.getLogger(__name__)
 
 
 def write(transport: asyncio.WriteTransport, data: bytes) -> None:
-    """Write `data`; DeviceLostError (the transport aborted) if the port takes no bytes."""
+    """Write `data`; DeviceLostError (the transport aborted) if the port does not take it all."""
     port = transport.get_extra_info("serial")
     fd = getattr(port, "fd", None) if port is not None and port.is_open else None
-    if fd is not None and not transport.get_write_buffer_size():
-        poller = select.poll()
-        poller.register(fd, select.POLLOUT)
-        if not poller.poll(0):
-            _LOGGER.warning("%s takes no bytes (flow-stopped, or the device no longer drains "
-                            "it): closing it", port.port)
-            transport.abort()
-            raise DeviceLostError(f"{port.port} takes no bytes")
-    transport.write(data)
+    if fd is None or transport.is_closing() or transport.get_write_buffer_size():
+        transport.write(data)  # a closing transport drops it, as before
+        return
+    try:
+        sent = os.write(fd, data)
+    except BlockingIOError:
+        sent = 0
+    except OSError:
+        transport.write(data)  # fails again in the transport, which reports the lost port
+        return
+    if sent == len(data):
+        return
+    _LOGGER.warning("%s takes no bytes (flow-stopped, or the device no longer drains it; "
+                    "%d of %d written): closing it", port.port, sent, len(data))
+    transport.abort()
+    raise DeviceLostError(f"{port.port} takes no bytes")
