@@ -397,8 +397,8 @@ class VescLink:
         self._latest: Telemetry | None = None
         self._answered = True
         self._next_poll = 0.0
-        self._poll_timer: asyncio.TimerHandle | None = None
-        self._stale_timer: asyncio.TimerHandle | None = None
+        self._stale_at = 0.0  # loop time at which READY turns STALE unless a reply comes first
+        self._timer: asyncio.TimerHandle | None = None  # the one timer: polls and staleness
         self._fault_clear_replies = fault_clear_replies
         self._fault_code = 0  # the fault code of the current FAULT, 0 outside one
         self._clean_replies = 0  # fault-free replies since the last faulted one
@@ -477,49 +477,55 @@ class VescLink:
         self._fault_code = self._clean_replies = 0  # a new connection judges its own replies
         self._set_state(LinkState.READY, f"firmware {protocol.firmware}")
         self._next_poll = loop.time()
-        self._poll()
-        self._arm_stale()
+        self._stale_at = loop.time() + self._telemetry_timeout_s
+        self._wake()
         try:
             error = await asyncio.shield(protocol.lost)
             return str(error)
         finally:
-            for timer in (self._poll_timer, self._stale_timer):
-                if timer is not None:
-                    timer.cancel()
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
             self._protocol = None
             if not protocol.lost.done():
                 # Cancelled: close the port; the executor finishes the close on its own.
                 await asyncio.shield(protocol.close())
 
-    def _poll(self) -> None:
+    def _wake(self) -> None:
+        """The link's one timer: a poll when one is due, STALE when no reply came in time,
+        then sleep until the earlier of the two. A reply only moves `_stale_at` on (no timer
+        cancelled and re-armed per reply); a wake-up before it finds the deadline moved."""
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        if self._state == LinkState.READY and now >= self._stale_at:
+            self._set_state(LinkState.STALE, f"no GET_VALUES reply for {self._telemetry_timeout_s:g} s")
+        if now >= self._next_poll and not self._poll(now):
+            self._timer = None  # the port is gone: connection_lost is on its way and ends _serve
+            return
+        due = self._next_poll
+        if self._state == LinkState.READY:
+            due = min(due, self._stale_at)
+        self._timer = loop.call_at(due, self._wake)
+
+    def _poll(self, now: float) -> bool:
+        """Ask GET_VALUES; False if the port is gone."""
         assert self._protocol is not None
         if not self._answered:
             self._counters.poll_timeouts += 1
         try:
             self._protocol.send(GetValuesRequest())
         except DeviceLostError:
-            return  # connection_lost is on its way and ends _serve
+            return False
         self._answered = False
-        loop = asyncio.get_running_loop()
         # Fixed-rate schedule on loop.time(); after a stall, skip the missed slots.
-        self._next_poll = max(self._next_poll + self._poll_period_s, loop.time())
-        self._poll_timer = loop.call_at(self._next_poll, self._poll)
-
-    def _arm_stale(self) -> None:
-        if self._stale_timer is not None:
-            self._stale_timer.cancel()
-        loop = asyncio.get_running_loop()
-        self._stale_timer = loop.call_at(loop.time() + self._telemetry_timeout_s, self._stale)
-
-    def _stale(self) -> None:
-        if self._state == LinkState.READY:
-            self._set_state(LinkState.STALE, f"no GET_VALUES reply for {self._telemetry_timeout_s:g} s")
+        self._next_poll = max(self._next_poll + self._poll_period_s, now)
+        return True
 
     def _values(self, values: Values, host_time_s: float) -> None:
         self._answered = True
         telemetry = to_telemetry(values, host_time_s)
         self._latest = telemetry
-        self._arm_stale()
+        self._stale_at = host_time_s + self._telemetry_timeout_s  # loop.time() is monotonic
         if telemetry.fault_code != 0:
             self._counters.fault_replies += 1
             self._clean_replies = 0
