@@ -63,6 +63,7 @@ class Supervisor:
         self._last_sensor_time_s: float | None = None
         self._last_healthy_s: float | None = None
         self._healthy_run = 0
+        self._verdict = Verdict(False, why_starting)
 
     @property
     def stale_after_s(self) -> float:
@@ -122,13 +123,17 @@ class Supervisor:
         if self.health is Health.ARMED:
             if self._last_healthy_s is None or now_s - self._last_healthy_s > self.stale_after_s:
                 self._hold(f"lidar: no healthy scan for {self.stale_after_s * 1e3:.0f} ms")
-        return Verdict(self.health is Health.ARMED, self.reason)
+        verdict = self._verdict
+        if verdict.may_drive is not (self.health is Health.ARMED) or verdict.reason != self.reason:
+            verdict = self._verdict = Verdict(self.health is Health.ARMED, self.reason)
+        return verdict  # the same object while nothing changes: none made per scan
 
     def _scan_problem(self, scan: Scan) -> str:
         if self._last_sensor_time_s is not None and scan.sensor_time_s <= self._last_sensor_time_s:
             return "timestamp did not advance"
         beams = scan.beams
-        measured = np.count_nonzero((beams == Beam.RANGE) | (beams == Beam.NO_ECHO))
+        # One comparison for both: RANGE is 0 and NO_ECHO 1, the only classes below TOO_NEAR.
+        measured = np.count_nonzero(beams <= Beam.NO_ECHO)
         fraction = measured / max(1, beams.size)
         if fraction < self._cfg.min_valid_fraction:
             return f"only {100 * fraction:.0f} % of beams measured (a range or no echo)"
