@@ -143,6 +143,7 @@ class Link(asyncio.Protocol):
         # four reads (four selects, four data_received); take whatever has arrived at once.
         if isinstance(getattr(transport, "_max_read_size", None), int):
             transport._max_read_size = _READ_SIZE  # type: ignore[attr-defined]
+        serial_transport.read_directly(transport)
         self._made.set_result(None)
 
     def data_received(self, data: bytes) -> None:

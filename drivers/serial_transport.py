@@ -1,4 +1,5 @@
-"""The one way both drivers write to a port: a port that takes no bytes is lost, not a hang.
+"""The one way both drivers write to a port (a port that takes no bytes is lost, not a hang),
+and the one way their transports read it.
 
 serial_asyncio_fast makes the port non-blocking, and pyserial's write then retries EAGAIN in a
 busy loop without end: a port that stops taking bytes (a device that no longer drains its USB
@@ -15,6 +16,11 @@ whose own write fails the same way and reports it as a lost port (`racecar.daemo
 write timeout would not do: pyserial checks it after a write that succeeded too, so a stall of
 this VM longer than the timeout fails a good write.
 
+Reads: pyserial's read, which serial_asyncio_fast calls when the port is readable, runs a
+select() before every read(2) and one more after the last; `read_directly` gives the port one
+read(2) instead, with pyserial's outcomes (b"" when nothing waits, SerialException when the
+device is gone), so the transport and the drivers see the same results in a third of the calls.
+
 Data behind already-buffered bytes is only appended (the transport writes it when the port is
 writable), and TCP (an Ethernet Hokuyo) runs on asyncio's own socket transport, which buffers
 instead of spinning: neither takes the direct write.
@@ -25,6 +31,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+
+import serial
 
 from drivers.errors import DeviceLostError
 
@@ -51,3 +59,27 @@ def write(transport: asyncio.WriteTransport, data: bytes) -> None:
                     "%d of %d written): closing it", port.port, sent, len(data))
     transport.abort()
     raise DeviceLostError(f"{port.port} takes no bytes")
+
+
+def read_directly(transport: asyncio.BaseTransport) -> None:
+    """Make the transport's serial port read with one non-blocking read(2) a call (see the
+    module docstring); a transport without a pyserial port (TCP) is left as it is."""
+    port = transport.get_extra_info("serial")
+    fd = getattr(port, "fd", None) if port is not None and port.is_open else None
+    if fd is None:
+        return
+
+    def read(size: int = 1) -> bytes:
+        if not port.is_open:
+            raise serial.PortNotOpenError()
+        try:
+            data = os.read(fd, size)
+        except BlockingIOError:
+            return b""
+        except OSError as err:
+            raise serial.SerialException(f"read failed: {err}") from err
+        if not data:  # readable but empty: on Linux, a device that went away
+            raise serial.SerialException("device reports readiness to read but returned no data")
+        return data
+
+    port.read = read

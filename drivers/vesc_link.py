@@ -188,6 +188,7 @@ class _VescProtocol(asyncio.Protocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
         self._transport = transport
+        serial_transport.read_directly(transport)
         self._decoder.reset()
         self.connected.set_result(None)
 
