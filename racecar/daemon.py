@@ -4,7 +4,8 @@
                                           joystick (dead-man, teleop) ─┘  (pipeline → gate → VESC)
     VESC ─on_telemetry─▶ latest Telemetry (the gate's measured speed)
     tick timer ─▶ keep-alive (repeat a fresh decision, else brake), staleness, status line,
-                  WATCHDOG=1; it wakes when the next of these is due, not on a fixed beat
+                  WATCHDOG=1; one timer, re-armed by every scan: it wakes when the next of
+                  these is due, not on a fixed beat
     scans, telemetry, commands, log lines ─▶ sinks: the run recorder ([log]), the live view
 
 What it owns: the wiring, the timers, the signals (SIGTERM/SIGINT stop, SIGHUP reloads the
@@ -98,6 +99,7 @@ class Daemon:
         # systemd sets the watchdog once, in the environment: read it once, not every tick.
         self._watchdog_s = self._notify.watchdog_interval_s()
         self._next_status_s = 0.0
+        self._tick_timer: asyncio.TimerHandle | None = None
 
     # --- life cycle ------------------------------------------------------------------------
 
@@ -374,6 +376,10 @@ class Daemon:
                              desired=pipeline.desired, latency_s=latency_s)
         self._status.scans += 1
         self._log_state()
+        # The write moved the keep-alive on and the healthy scan the stale time: move the one
+        # deadline timer with them, so the tick sleeps while scans flow instead of waking
+        # every keep-alive period to find nothing due.
+        self._arm_tick(time.monotonic())
 
     def _joystick_decision(self, now_s: float) -> Decision:
         """What the joystick allows, with a director in autonomy's place."""
@@ -404,7 +410,7 @@ class Daemon:
     def _tick(self) -> None:
         """Keep the VESC fed, judge staleness, ping the watchdog, log status; then sleep until
         the next of those is due (`_next_tick_s`)."""
-        loop = asyncio.get_running_loop()
+        self._tick_timer = None  # this one has fired
         now = time.monotonic()
         cfg = self._config.daemon
         verdict = self._supervisor.verdict(now)
@@ -430,16 +436,32 @@ class Daemon:
             if self._next_status_s:
                 self._log_status(now)
             self._next_status_s = now + cfg.status_period_s
-        loop.call_at(loop.time() + (self._next_tick_s(now) - now), self._tick)
+        self._arm_tick(now)
+
+    def _arm_tick(self, now: float) -> None:
+        """(Re)arm the daemon's one deadline timer at `_next_tick_s`. A timer already due is
+        left to run: scans that keep arriving (a slow host) would otherwise push the tick, and
+        with it the status line and the watchdog, back for ever."""
+        loop = asyncio.get_running_loop()
+        timer = self._tick_timer
+        if timer is not None:
+            if timer.when() <= loop.time():
+                return
+            timer.cancel()
+        self._tick_timer = loop.call_at(loop.time() + (self._next_tick_s(now) - now), self._tick)
 
     def _next_tick_s(self, now: float) -> float:
         """The next time the tick has work: a keep-alive falling due, the last healthy scan
         going stale (the brake then comes at the stale time itself, not up to a beat later),
-        at the latest one keep-alive period from now. While scans flow, every scan's write
-        moves the keep-alive on, so the tick wakes about once per keep-alive period instead of
-        on a fixed fast beat (a 100 Hz one cost about a tenth of the daemon's CPU)."""
+        the status line or the watchdog falling due, at the latest one keep-alive period from
+        now. Every scan re-arms it (`_process`): while scans flow, each write moves the
+        keep-alive on, so the tick wakes for the status line and the watchdog only, instead of
+        once per keep-alive period (or on a fixed fast beat: a 100 Hz one cost about a tenth
+        of the daemon's CPU)."""
         keepalive_s = self._config.daemon.keepalive_after_s
-        due = now + keepalive_s
+        due = min(now + keepalive_s, self._next_status_s)
+        if self._watchdog_s is not None:
+            due = min(due, self._next_watchdog_s)
         if self._motor is not None:
             due = min(due, self._motor.last_write_s + keepalive_s)
         stale_at = self._supervisor.stale_at_s
