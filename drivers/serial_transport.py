@@ -9,8 +9,8 @@ descriptor itself, once, non-blocking: a port that takes none of the bytes (EAGA
 part of them (its buffer is full: it is not being drained), is aborted (the driver's
 `connection_lost` follows, and it reopens the port as after an unplug) and `DeviceLostError` is
 raised. A healthy port never comes near it: its kernel buffer holds seconds of this project's
-traffic. The same write is also the cheap one: pyserial's adds a select() after every write,
-and a poll() here asked the kernel first; one os.write is all a frame needs. A write that fails
+traffic. The same write is also the cheaper one: a poll() here used to ask the kernel first,
+then pyserial wrote; one os.write is all a frame needs. A write that fails
 otherwise (EIO: the device went away before its hang-up was read) is handed to the transport,
 whose own write fails the same way and reports it as a lost port (`racecar.daemon`). A pyserial
 write timeout would not do: pyserial checks it after a write that succeeded too, so a stall of
