@@ -10,16 +10,16 @@ part of them (its buffer is full: it is not being drained), is aborted (the driv
 `connection_lost` follows, and it reopens the port as after an unplug) and `DeviceLostError` is
 raised. A healthy port never comes near it: its kernel buffer holds seconds of this project's
 traffic. The same write is also the cheaper one: a poll() here used to ask the kernel first,
-then pyserial wrote; one os.write is all a frame needs. A write that fails
-otherwise (EIO: the device went away before its hang-up was read) is handed to the transport,
-whose own write fails the same way and reports it as a lost port (`racecar.daemon`). A pyserial
-write timeout would not do: pyserial checks it after a write that succeeded too, so a stall of
-this VM longer than the timeout fails a good write.
+then pyserial wrote; one os.write is all a frame needs. A write that fails otherwise (EIO: the
+device went away before its hang-up was read) is handed to the transport, whose own write fails
+the same way and reports it as a lost port (`racecar.daemon`). A pyserial write timeout would
+not do: pyserial checks it after a write that succeeded too, so a stall of this VM longer than
+the timeout fails a good write.
 
 Reads: pyserial's read, which serial_asyncio_fast calls when the port is readable, runs a
-select() before every read(2) and one more after the last; `read_directly` gives the port one
-read(2) instead, with pyserial's outcomes (b"" when nothing waits, SerialException when the
-device is gone), so the transport and the drivers see the same results in a third of the calls.
+select() before its read(2); `read_directly` gives the port the read(2) alone, with pyserial's
+outcomes (b"" when nothing waits, SerialException when the device is gone), so the transport
+and the drivers see the same results for half the system calls.
 
 Data behind already-buffered bytes is only appended (the transport writes it when the port is
 writable), and TCP (an Ethernet Hokuyo) runs on asyncio's own socket transport, which buffers

@@ -22,9 +22,10 @@ do the work, so they cannot stall the loop.
 
 Every scan is handled in the read callback that completed it, once that read's backlog is
 drained (`on_scans_read`), not a turn of the loop later; older scans of the same backlog are
-replaced by the newest (counted), so the newest data always wins and latency never builds up. Whatever goes wrong ends in a brake: a lost
-or stale lidar, a lost VESC (nothing to brake with then, but the daemon keeps reopening it), a
-signal, or an unhandled exception, after which the process exits 1 so systemd restarts it.
+replaced by the newest (counted), so the newest data always wins and latency never builds up.
+Whatever goes wrong ends in a brake: a lost or stale lidar, a lost VESC (nothing to brake with
+then, but the daemon keeps reopening it), a signal, or an unhandled exception, after which the
+process exits 1 so systemd restarts it.
 """
 
 from __future__ import annotations
