@@ -4,8 +4,8 @@
                                           joystick (dead-man, teleop) ─┘  (pipeline → gate → VESC)
     VESC ─on_telemetry─▶ latest Telemetry (the gate's measured speed)
     tick timer ─▶ keep-alive (repeat a fresh decision, else brake), staleness, status line,
-                  WATCHDOG=1; one timer, re-armed by every scan: it wakes when the next of
-                  these is due, not on a fixed beat
+                  WATCHDOG=1; one timer, re-armed by every scan (without a joystick): it
+                  wakes when the next of these is due, not on a fixed beat
     scans, telemetry, commands, log lines ─▶ sinks: the run recorder ([log]), the live view
 
 What it owns: the wiring, the timers, the signals (SIGTERM/SIGINT stop, SIGHUP reloads the
@@ -379,8 +379,11 @@ class Daemon:
         self._log_state()
         # The write moved the keep-alive on and the healthy scan the stale time: move the one
         # deadline timer with them, so the tick sleeps while scans flow instead of waking
-        # every keep-alive period to find nothing due.
-        self._arm_tick(time.monotonic())
+        # every keep-alive period to find nothing due. Not with a joystick: there the tick's
+        # wake-ups between scans also catch a released dead-man sooner (measured: 17 ms on
+        # average, 23 ms without them).
+        if self._deadman is None:
+            self._arm_tick(time.monotonic())
 
     def _joystick_decision(self, now_s: float) -> Decision:
         """What the joystick allows, with a director in autonomy's place."""
@@ -455,10 +458,10 @@ class Daemon:
         """The next time the tick has work: a keep-alive falling due, the last healthy scan
         going stale (the brake then comes at the stale time itself, not up to a beat later),
         the status line or the watchdog falling due, at the latest one keep-alive period from
-        now. Every scan re-arms it (`_process`): while scans flow, each write moves the
-        keep-alive on, so the tick wakes for the status line and the watchdog only, instead of
-        once per keep-alive period (or on a fixed fast beat: a 100 Hz one cost about a tenth
-        of the daemon's CPU)."""
+        now. Without a joystick every scan re-arms it (`_process`): while scans flow, each
+        write moves the keep-alive on, so the tick wakes for the status line and the watchdog
+        only, instead of once per keep-alive period (or on a fixed fast beat: a 100 Hz one cost
+        about a tenth of the daemon's CPU)."""
         keepalive_s = self._config.daemon.keepalive_after_s
         due = min(now + keepalive_s, self._next_status_s)
         if self._watchdog_s is not None:
