@@ -260,7 +260,6 @@ class Hokuyo:
         self._status_poll_s = status_poll_s
         self._base = HokuyoCounters()
         self._link: Link | None = None
-        self._status_task: asyncio.Task[None] | None = None
         self._fault = _RateLimitedLog("lidar at %s reports a fault: %s", url)
         self._unknown = _RateLimitedLog("lidar at %s: sensor status unknown: %s", url)
         self.state = LinkState.LOST  # until run() starts
@@ -337,37 +336,22 @@ class Hokuyo:
             stall_s = self._stall_periods * self.params.scan_period_s * (self._settings.interval + 1)
         link.watch(stall_s)
         if self._status_poll_s is not None:
-            self._status_task = asyncio.get_running_loop().create_task(
-                self._watch_status(link, self._status_poll_s), name="lidar status")
+            link.poll_status(self._status_poll_s, self._answer_timeout_s,
+                             lambda stat: self._status_checked(link, stat))
         _LOGGER.info("lidar %s streaming from %s", self.params.model, self._url)
         self._set_state(LinkState.STREAMING, f"{self.params.model} at {self._url}")
         return link
 
-    async def _watch_status(self, link: Link, period_s: float) -> None:
-        """Every `period_s` while streaming: II; a faulted STAT gives the link up."""
-        try:
-            while True:
-                await asyncio.sleep(period_s)
-                try:
-                    stat = await link.sensor_status(self._answer_timeout_s)
-                except SensorFaultError as err:
-                    link.fail(err.stat)
-                    return
-                if stat is None:
-                    self._unknown.seen(link.status_problem, link.status_problem)
-                else:
-                    self._unknown.ended("lidar at %s: sensor status known again after %d "
-                                        "unanswered checks in %.1f s")
-        except DeviceLostError:
-            return  # the link went down; run() deals with it
-        except Exception:  # a bug here must not leave the sensor unchecked silently
-            _LOGGER.exception("lidar status check failed")
+    def _status_checked(self, link: Link, stat: str | None) -> None:
+        """After each II while streaming (`Link.poll_status`; a faulted STAT has given the
+        link up already): an unknown status is logged rate-limited, a known one ends that."""
+        if stat is None:
+            self._unknown.seen(link.status_problem, link.status_problem)
+        else:
+            self._unknown.ended("lidar at %s: sensor status known again after %d "
+                                "unanswered checks in %.1f s")
 
     async def _drop_link(self) -> None:
-        task, self._status_task = self._status_task, None
-        if task is not None:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
         link, self._link = self._link, None
         if link is not None:
             self._base = _counters(self._base, link)

@@ -51,6 +51,7 @@ _LOGGER = logging.getLogger("drivers.hokuyo")  # one logger name for the whole d
 STALL_PERIODS = 3.0  # scans missed in a row before the link counts as stalled
 _CLOSE_TIMEOUT_S = 1.0  # how long close() waits for the transport to report it is closed
 _STREAM_COMMAND = "MD"  # 3-character distances, no intensity: what the car needs
+_STATUS_COMMAND = "II"  # the sensor's own diagnosis: its STAT line
 _TM_MODE_STATUS = "0E"  # QT's answer while the sensor is in TM (time-adjust) mode
 _READ_SIZE = 65536  # bytes taken per read: more than any reply (MAX_REPLY_BYTES bounds those)
 _TTY_READ_BYTES = 4095  # the most one read(2) returns from a tty (n_tty's buffer, less one)
@@ -119,6 +120,12 @@ class Link(asyncio.Protocol):
         self._deadline = 0.0
         self._timer: asyncio.TimerHandle | None = None
         self._last_status = ""
+        # The II poll while streaming (`poll_status`): driven by a timer and the read callback.
+        self._on_checked: Callable[[str | None], None] | None = None
+        self._status_period_s = 0.0
+        self._status_timeout_s = 0.0
+        self._status_asked = False  # an II is out and its answer not yet in
+        self._status_timer: asyncio.TimerHandle | None = None
 
     @classmethod
     async def open(cls, url: str, baudrate: int, on_scan: Callable[[Scan], None],
@@ -204,13 +211,17 @@ class Link(asyncio.Protocol):
             except Exception:  # a consumer bug must not take the link down
                 _LOGGER.exception("on_scan callback failed")
             return
-        pending = self._pending
-        answers = pending is not None and event.echo == pending[0] and not pending[1].done()
         if isinstance(event, BadReply):
             if isinstance(event.error, StatusError):
                 self._last_status = event.error.status
             if _LOGGER.isEnabledFor(logging.DEBUG):
                 _LOGGER.debug("bad reply: %s; last chunk %s", event.error, chunk.hex())
+        if self._status_asked and event.echo == _STATUS_COMMAND:
+            self._status_answered(event)
+            return
+        pending = self._pending
+        answers = pending is not None and event.echo == pending[0] and not pending[1].done()
+        if isinstance(event, BadReply):
             if answers:
                 assert pending is not None
                 pending[1].set_exception(event.error)
@@ -223,9 +234,11 @@ class Link(asyncio.Protocol):
         if self._lost.done():
             return
         self._lost.set_result(reason)
-        if self._timer is not None:
-            self._timer.cancel()
-            self._timer = None
+        for timer in (self._timer, self._status_timer):
+            if timer is not None:
+                timer.cancel()
+        self._timer = self._status_timer = None
+        self._status_asked = False
         if self._pending is not None and not self._pending[1].done():
             self._pending[1].set_exception(DeviceLostError(reason))
         if not self._closing:
@@ -282,21 +295,79 @@ class Link(asyncio.Protocol):
         Raises SensorFaultError if the STAT reports a fault, DeviceLostError if the link is down.
         """
         try:
-            info = await self.info("II", timeout_s)
+            info = await self.info(_STATUS_COMMAND, timeout_s)
         except (DeviceTimeoutError, DeviceInitError, ProtocolError) as err:
-            self.status_unknown += 1
-            self.status_problem = str(err)
-            return None
-        stat = info.get("STAT")
+            return self._judge_status(None, str(err))
+        return self._judge_status(info, "")
+
+    def _judge_status(self, info: dict[str, str] | None, problem: str) -> str | None:
+        """`sensor_status`'s verdict on an II answer (None: `problem` says why there is none)."""
+        stat = None if info is None else info.get("STAT")
         if stat is None:
             self.status_unknown += 1
-            self.status_problem = "II answered without a STAT line"
+            self.status_problem = problem or "II answered without a STAT line"
             return None
         self.status_checks += 1
         if not status_is_healthy(stat):
             self.status_faults += 1
             raise SensorFaultError(stat)
         return stat
+
+    def poll_status(self, period_s: float, timeout_s: float,
+                    on_checked: Callable[[str | None], None]) -> None:
+        """While streaming, ask II `period_s` after each answer (or after `timeout_s` without
+        one) and judge it as `sensor_status` does: `on_checked(stat)` after each check (None:
+        it proved nothing, `status_problem` says why); a faulted STAT gives the link up
+        (`fail`) and ends the polling. Driven by a timer and the read callback, not a task:
+        two turns of the loop per check instead of four (a task's every await costs one)."""
+        self._on_checked = on_checked
+        self._status_period_s = period_s
+        self._status_timeout_s = timeout_s
+        self._status_timer = self._loop.call_at(self._loop.time() + period_s, self._ask_status)
+
+    def _ask_status(self) -> None:
+        self._status_timer = None
+        transport = self._transport
+        if transport is None or self._lost.done():
+            return
+        try:
+            serial_transport.write(transport, request(_STATUS_COMMAND))
+        except DeviceLostError:
+            return  # aborted: connection_lost follows and gives the link up
+        self._status_asked = True
+        self._status_timer = self._loop.call_at(self._loop.time() + self._status_timeout_s,
+                                                self._status_timed_out)
+
+    def _status_timed_out(self) -> None:
+        self.timeouts += 1
+        self._status_done(None, f"no answer to {_STATUS_COMMAND!r} within "
+                                f"{self._status_timeout_s:.3g} s")
+
+    def _status_answered(self, event: Event) -> None:
+        if self._status_timer is not None:
+            self._status_timer.cancel()
+        if isinstance(event, InfoReply):
+            self._status_done(dict(event.info), "")
+        elif isinstance(event, BadReply):
+            self._status_done(None, str(event.error))
+        else:
+            self._status_done(None, f"II answered {event!r} instead of its key:value lines")
+
+    def _status_done(self, info: dict[str, str] | None, problem: str) -> None:
+        self._status_asked = False
+        self._status_timer = None
+        try:
+            stat = self._judge_status(info, problem)
+        except SensorFaultError as err:
+            self.fail(err.stat)
+            return
+        if self._on_checked is not None:
+            try:
+                self._on_checked(stat)
+            except Exception:  # a consumer bug must not stop the checks
+                _LOGGER.exception("on_checked callback failed")
+        self._status_timer = self._loop.call_at(self._loop.time() + self._status_period_s,
+                                                self._ask_status)
 
     def fail(self, stat: str) -> None:
         """Give the link up because the sensor reports a fault (`stat`, II's STAT text)."""
