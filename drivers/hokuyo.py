@@ -226,6 +226,8 @@ class Hokuyo:
     Args:
         url: pyserial URL of the sensor.
         on_scan: called with every scan as it arrives, in the event loop; keep it short.
+        on_scans_read: called once the scans of one read (a wake-up's backlog, drained) have
+            all gone to `on_scan`: where the consumer acts on the newest, in the same callback.
         on_state: called with (state, reason) on every change, at the moment it happens.
         stall_timeout_s: no scan for this long means LOST; default `stall_periods` scan
             periods from PP (the daemon brakes sooner on its own; this decides when to reopen).
@@ -235,6 +237,7 @@ class Hokuyo:
     """
 
     def __init__(self, url: str, *, on_scan: Callable[[Scan], None],
+                 on_scans_read: Callable[[], None] | None = None,
                  on_state: Callable[[LinkState, str], None] | None = None,
                  settings: StreamSettings = StreamSettings(), baudrate: int = DEFAULT_BAUDRATE,
                  answer_timeout_s: float = 1.0, stall_timeout_s: float | None = None,
@@ -245,6 +248,7 @@ class Hokuyo:
             raise ValueError(f"status_poll_s must be positive or None, got {status_poll_s}")
         self._url = url
         self._on_scan = on_scan
+        self._on_scans_read = on_scans_read
         self._on_state = on_state
         self._settings = settings
         self._baudrate = baudrate
@@ -256,7 +260,6 @@ class Hokuyo:
         self._status_poll_s = status_poll_s
         self._base = HokuyoCounters()
         self._link: Link | None = None
-        self._status_task: asyncio.Task[None] | None = None
         self._fault = _RateLimitedLog("lidar at %s reports a fault: %s", url)
         self._unknown = _RateLimitedLog("lidar at %s: sensor status unknown: %s", url)
         self.state = LinkState.LOST  # until run() starts
@@ -323,7 +326,8 @@ class Hokuyo:
 
     async def _stream_once(self) -> Link:
         link = self._link = await Link.open(self._url, self._baudrate, self._on_scan,
-                                             self._link_lost, self._base.scans)
+                                             self._link_lost, self._base.scans,
+                                             self._on_scans_read)
         self.version, self.params = await link.start(self._settings, self._answer_timeout_s)
         if link.status_unknown:  # II at start-up proved nothing; the stream is judged anyway
             self._unknown.seen(link.status_problem, link.status_problem)
@@ -332,37 +336,22 @@ class Hokuyo:
             stall_s = self._stall_periods * self.params.scan_period_s * (self._settings.interval + 1)
         link.watch(stall_s)
         if self._status_poll_s is not None:
-            self._status_task = asyncio.get_running_loop().create_task(
-                self._watch_status(link, self._status_poll_s), name="lidar status")
+            link.poll_status(self._status_poll_s, self._answer_timeout_s,
+                             lambda stat: self._status_checked(link, stat))
         _LOGGER.info("lidar %s streaming from %s", self.params.model, self._url)
         self._set_state(LinkState.STREAMING, f"{self.params.model} at {self._url}")
         return link
 
-    async def _watch_status(self, link: Link, period_s: float) -> None:
-        """Every `period_s` while streaming: II; a faulted STAT gives the link up."""
-        try:
-            while True:
-                await asyncio.sleep(period_s)
-                try:
-                    stat = await link.sensor_status(self._answer_timeout_s)
-                except SensorFaultError as err:
-                    link.fail(err.stat)
-                    return
-                if stat is None:
-                    self._unknown.seen(link.status_problem, link.status_problem)
-                else:
-                    self._unknown.ended("lidar at %s: sensor status known again after %d "
-                                        "unanswered checks in %.1f s")
-        except DeviceLostError:
-            return  # the link went down; run() deals with it
-        except Exception:  # a bug here must not leave the sensor unchecked silently
-            _LOGGER.exception("lidar status check failed")
+    def _status_checked(self, link: Link, stat: str | None) -> None:
+        """After each II while streaming (`Link.poll_status`; a faulted STAT has given the
+        link up already): an unknown status is logged rate-limited, a known one ends that."""
+        if stat is None:
+            self._unknown.seen(link.status_problem, link.status_problem)
+        else:
+            self._unknown.ended("lidar at %s: sensor status known again after %d "
+                                "unanswered checks in %.1f s")
 
     async def _drop_link(self) -> None:
-        task, self._status_task = self._status_task, None
-        if task is not None:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
         link, self._link = self._link, None
         if link is not None:
             self._base = _counters(self._base, link)
