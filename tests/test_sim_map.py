@@ -21,7 +21,8 @@ from racecar.sim.grid_map import load_map, save_map
 from racecar.sim.lidar import SimLidar
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import parse_scenario
-from racecar.sim.world import World, point_segment_distance
+from racecar.sim.vehicle import VehicleParams
+from racecar.sim.world import TILED_ABOVE, World, footprint_clearance, point_segment_distance
 
 REPO = Path(__file__).resolve().parent.parent
 BASE = tomllib.loads((REPO / "config.toml").read_text())
@@ -218,8 +219,6 @@ def test_the_same_run_scores_the_same_on_the_map(maps: Path, world: MapWorld, po
 
 
 def test_the_footprint_meets_mapped_walls_where_it_meets_the_segments(maps: Path) -> None:
-    from racecar.sim.vehicle import VehicleParams
-
     car = VehicleParams()
     for world, pose, _, _ in RUNS:
         on_map = World([], [], outlines=load_map(f"{world.name}.yaml", maps).walls)
@@ -230,6 +229,31 @@ def test_the_footprint_meets_mapped_walls_where_it_meets_the_segments(maps: Path
             a = on_map.clearance_m(p, car.footprint_x_m, car.half_width_m)
             b = on_segments.clearance_m(p, car.footprint_x_m, car.half_width_m)
             assert a == pytest.approx(b, abs=1e-9 if world.ring is None else RES)
+
+
+def test_a_large_worlds_tiled_clearance_is_the_clearance_to_every_segment(tmp_path: Path) -> None:
+    # A ring track big enough to be tiled; a large hall round it puts poses in open space
+    # too, beyond the tiles' radius from every wall, where the cut must not apply.
+    track = load_map("big.yaml", MapWorld("big", (0.0, 50.0, 0.0, 50.0),
+                                          ring=(25.0, 25.0, 18.0, 22.0)).save(tmp_path).parent)
+    ring = World([], [], outlines=track.walls)
+    assert len(ring.segments) > TILED_ABOVE
+    hall = World([rectangle((-40.0, 90.0, -40.0, 90.0))], [], outlines=track.walls)
+    rng = np.random.default_rng(3)
+    car = VehicleParams()
+    none, absent = np.empty((10, 0, 2)), np.empty((10, 0), dtype=bool)
+    # Poses on the track and 9-14 m from its walls, in the infield and out in the hall, where
+    # the tile under a pose may hold walls farther than one it leaves out.
+    for world, radii in ((ring, (19.0, 21.0)), (hall, (4.0, 9.0)), (hall, (31.0, 36.0))):
+        for _ in range(150):
+            r, a = rng.uniform(*radii), rng.uniform(-math.pi, math.pi)
+            start = np.array([25.0 + r * math.cos(a), 25.0 + r * math.sin(a),
+                              rng.uniform(-math.pi, math.pi)])
+            path = start + np.cumsum(rng.normal(0.0, 0.02, (10, 3)), axis=0)  # one interval
+            tiled = world.clearances(path, car.footprint_x_m, car.half_width_m, none, absent)
+            every = footprint_clearance(path, car.footprint_x_m, car.half_width_m,
+                                        world.segments, none, world.radii, absent)
+            np.testing.assert_array_equal(tiled, every)
 
 
 def test_a_car_placed_against_a_mapped_wall_has_collided(maps: Path) -> None:

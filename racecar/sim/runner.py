@@ -43,7 +43,7 @@ from racecar.recorder import LogConfig, Recorder
 from racecar.sim.lidar import SimLidar
 from racecar.sim.scenario import Scenario
 from racecar.sim.vehicle import Motion, Vehicle, VehicleState, wheel_command
-from racecar.sim.world import World, footprint_clearance
+from racecar.sim.world import World
 
 # The car is at rest below this speed.
 AT_REST_MPS = 0.01
@@ -181,8 +181,8 @@ class Simulation:
             return motion
         poses = motion.poses
         centers, present = w.advance(motion.time_s, v.params.front_points(poses))
-        gaps = footprint_clearance(poses, v.params.footprint_x_m, v.params.half_width_m,
-                                   w.segments, centers, w.radii, present)
+        gaps = w.clearances(poses, v.params.footprint_x_m, v.params.half_width_m, centers,
+                            present)
         hit = (gaps <= 0.0).nonzero()[0]
         last = int(hit[0]) if hit.size else len(gaps) - 1
         x = np.concatenate(([self.end_pose[0]], motion.x_m[: last + 1]))

@@ -138,23 +138,47 @@ class World:
         and of a map's outline only the segments whose free side faces the point, since a
         line from the point to an outline segment's back crosses a front face first, nearer.
         """
-        near: np.ndarray | slice = slice(None)
-        if len(self.segments) > TILED_ABOVE and math.isfinite(radius_m):
-            tiles = self._tiles.get(radius_m)
-            if tiles is None:
-                tiles = self._tiles[radius_m] = _Tiles(self.segments, radius_m)
-            near = tiles.at(x_m, y_m)
+        near = self._near(x_m, y_m, radius_m)
         if not self._one_sided:
             return near
         a, n = self.segments[near, :2], self._free_normals[near]
         front = ((x_m - a[:, 0]) * n[:, 0] + (y_m - a[:, 1]) * n[:, 1]) >= 0.0
         return front.nonzero()[0] if isinstance(near, slice) else near[front]
 
+    def _near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray | slice:
+        """The segments (indices, or a slice) of the tile under (x, y): every segment within
+        `radius_m` of the point and some farther; all of them in a small world."""
+        if len(self.segments) <= TILED_ABOVE or not math.isfinite(radius_m):
+            return slice(None)
+        tiles = self._tiles.get(radius_m)
+        if tiles is None:
+            tiles = self._tiles[radius_m] = _Tiles(self.segments, radius_m)
+        return tiles.at(x_m, y_m)
+
     def clearance_m(self, pose: tuple[float, float, float],
                     x_span: tuple[float, float], half_width: float) -> float:
         """Shortest distance from the footprint at `pose` to any wall or present obstacle now."""
-        return float(footprint_clearance(np.array([pose]), x_span, half_width, self.segments,
-                                         self.centers[None], self.radii, self.present[None])[0])
+        return float(self.clearances(np.array([pose]), x_span, half_width,
+                                     self.centers[None], self.present[None])[0])
+
+    def clearances(self, poses: np.ndarray, x_span: tuple[float, float], half_width: float,
+                   centers: np.ndarray, present: np.ndarray) -> np.ndarray:
+        """`footprint_clearance` of each pose (K, 3) against this world's walls and the
+        obstacles at `centers` (K, C, 2) where `present` (K, C).
+
+        A large world's walls are first cut to the tile under the first pose, which holds
+        every segment within `WALL_SEARCH_M` of it: exact whenever the broad phase's reach
+        from the nearest of them stays inside that radius (always, but in open space).
+        """
+        segments = self.segments
+        near = self._near(poses[0, 0], poses[0, 1], WALL_SEARCH_M)
+        if not isinstance(near, slice) and near.size:
+            cut = segments[near]
+            far = point_segment_distance(poses[0, :2], cut[:, :2], cut[:, 2:]).min()
+            if far + broad_phase_reach_m(poses, x_span, half_width) <= WALL_SEARCH_M:
+                segments = cut
+        return footprint_clearance(poses, x_span, half_width, segments, centers, self.radii,
+                                   present)
 
     def wall_distance_m(self, pose: tuple[float, float, float], side: float) -> float:
         """True distance from the lidar to the nearest wall point on one side of the car.
@@ -273,12 +297,8 @@ def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_wid
         # dist(c, s) - path - body: only the segments within 2 path + body + outside of the
         # nearest one's distance can be nearest to any footprint, and only they are measured
         # exactly, pose by pose.
-        centre = poses[0, :2]
-        path = np.hypot(*(poses[:, :2] - centre).T).max()
-        body = math.hypot(max(-x_span[0], x_span[1]), half_width)
-        outside = max(x_span[0], -x_span[1], 0.0)
-        far = point_segment_distance(centre, segments[:, :2], segments[:, 2:])
-        segments = segments[far <= far.min() + 2.0 * path + body + outside]
+        far = point_segment_distance(poses[0, :2], segments[:, :2], segments[:, 2:])
+        segments = segments[far <= far.min() + broad_phase_reach_m(poses, x_span, half_width)]
         segs = in_car_frames(poses, segments.reshape(-1, 2)).reshape(len(poses), -1, 4)
         best = segments_box_distance(segs, x_span, half_width).min(axis=1)
     if radii.size:
@@ -286,6 +306,17 @@ def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_wid
         gaps = np.where(present, np.maximum(gaps, 0.0), np.inf)
         best = np.minimum(best, gaps.min(axis=1))
     return best
+
+
+def broad_phase_reach_m(poses: np.ndarray, x_span: tuple[float, float],
+                        half_width: float) -> float:
+    """How much farther than the nearest segment to the first pose's lidar a segment may be
+    and still be nearest to some pose's footprint (`footprint_clearance`): 2 path + body +
+    outside."""
+    path = float(np.hypot(*(poses[:, :2] - poses[0, :2]).T).max())
+    body = math.hypot(max(-x_span[0], x_span[1]), half_width)
+    outside = max(x_span[0], -x_span[1], 0.0)
+    return 2.0 * path + body + outside
 
 
 def points_box_distance(points: np.ndarray, x_span: tuple[float, float],
