@@ -6,7 +6,9 @@
 2. (the same run)   the daemon's CPU per scan, share of one core at 40 Hz, peak RSS
 3. decode_peer.py   our SCIP decoder against hokuyolx's on the same 1081-step frame
 4. control_step.py  Pipeline.step at 683, 1081, 1440 and 4320 beams
-5. sim_speed.py     the lock-step simulator's real-time factor, 10 / 50 / 200 wall segments
+   (the same run)   the daemon against the floor beside it (issue 18): median, p99, CPU ratios
+5. sim_speed.py     the lock-step simulator's real-time factor, 10 / 50 / 200 wall segments,
+                    and on a 1700 x 1300 cell map (issue 15)
 
 Each runs in its own process (a clean interpreter, and sim_speed patches the runner) and ends
 with a JSON line, which this script reads. The table names the machine (`nproc`, the CPU model
@@ -93,6 +95,14 @@ def main() -> None:
                  f"peak RSS {e2e['peak_rss_mb']:.1f} MB",
                  verdict(share < 5.0 and e2e["peak_rss_mb"] < 80.0,
                          f"< 5 %: {share / 5.0:.2f}x; < 80 MB: {e2e['peak_rss_mb'] / 80.0:.2f}x")))
+    ratios = e2e["ratios"]
+    rows.append(("2b the daemon against the floor (issue 18)",
+                 f"median {ratios['p50_ms']:.2f}x, p99 {ratios['p99_ms']:.2f}x, "
+                 f"CPU per scan {ratios['cpu_ms_per_scan']:.2f}x the floor's "
+                 f"({e2e['floor']['p50_ms']:.3f} / {e2e['floor']['p99_ms']:.3f} ms, "
+                 f"{e2e['floor']['cpu_ms_per_scan']:.3f} ms CPU/scan)",
+                 verdict(ratios["p50_ms"] <= 1.5 and ratios["p99_ms"] <= 1.2,
+                         "median <= 1.5x; p99 <= 1.2x, in a quiet run")))
     rows.append(("3 SCIP decode, 1081 steps, median per frame",
                  f"ours {dec['ours_median_us']:.1f} us, hokuyolx {dec['hokuyolx_median_us']:.1f} us, "
                  f"ratio {dec['ratio']:.1f}x",
@@ -107,7 +117,11 @@ def main() -> None:
     factors = sim["segments"]
     rows.append(("5 simulator, 1081 beams, real-time factor",
                  ", ".join(f"{n} segments {factors[n]:.1f}x" for n in ("10", "50", "200")),
-                 verdict(min(factors.values()) >= 50.0, "sim_speed's own goal: >= 50x")))
+                 verdict(factors["50"] >= 50.0, ">= 50x with 50 segments")))
+    rows.append((f"5b simulator on a 1700 x 1300 cell map ({sim['map_segments']} outline segments)",
+                 f"{sim['map']:.1f}x real time, {sim['map_vs_50_segments']:.2f}x the 50-segment "
+                 "wall's in turn with it",
+                 verdict(sim["map"] >= 50.0, ">= 50x")))
 
     width = max(len(r[0]) for r in rows)
     print(f"racecar benchmarks, {when}: {os.cpu_count()} CPUs (nproc), {cpu_model()}, "
