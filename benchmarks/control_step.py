@@ -14,8 +14,14 @@ one JSON line for scripts.
 URG-04LX's 683 and a 0.0625-degree 4320 included), to show how the cost grows with the beams;
 the JSON's `results` keys are then `preset/scene/beams`.
 
+`--apart-ms 25` sleeps that long before each timed step, as the daemon's steps are a scan period
+apart. On this VM that is what the daemon sees: its caches are cold by the next scan, whatever it
+did meanwhile (measured 2026-12-20: the `best` step took 74 us back to back, 110 us 0.5 ms apart,
+415 us 5 ms apart, 513 us 25 ms apart, and 498 us after 25 ms of busy-waiting instead of sleeping,
+so it is the host's other work that empties them, not our process sleeping).
+
 Run: .venv/bin/python benchmarks/control_step.py [--steps N] [--rounds N] [--beams N,N]
-     [--presets seed,best]
+     [--presets seed,best] [--apart-ms MS]
 """
 
 from __future__ import annotations
@@ -66,13 +72,16 @@ def make_scans(count: int, ahead_m: float, beams: int = BEAMS) -> list[Scan]:
     return scans
 
 
-def time_preset(preset: str, scans: list[Scan], steps: int) -> dict[str, float]:
+def time_preset(preset: str, scans: list[Scan], steps: int,
+                apart_s: float = 0.0) -> dict[str, float]:
     pipeline = Pipeline(parse_config({"preset": preset, "drive": {"speed_mps": 1.5}}))
     samples = np.empty(steps)
     for i in range(steps + 200):  # the first 200 steps warm caches and are not counted
         scan = scans[i % len(scans)]
         now = i * SCAN_PERIOD_S
         telemetry = Telemetry(6921.0, 0.1, 11.1, 2.0, 1.0, 30.0, 30.0, 0, 0, 0, now)
+        if apart_s and i >= 200:
+            time.sleep(apart_s)
         start = time.perf_counter_ns()
         pipeline.step(scan, telemetry, now)
         elapsed = time.perf_counter_ns() - start
@@ -88,6 +97,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="rounds per case; best kept")
     parser.add_argument("--beams", default=str(BEAMS), help="comma-separated beam counts")
     parser.add_argument("--presets", default="seed,best", help="comma-separated presets")
+    parser.add_argument("--apart-ms", type=float, default=0.0,
+                        help="sleep this long before each timed step (a scan period: 25)")
     args = parser.parse_args()
     beam_counts = [int(b) for b in args.beams.split(",")]
     presets = args.presets.split(",")
@@ -96,7 +107,8 @@ def main() -> None:
         for scene, ahead_m in SCENES.items():
             scans = make_scans(64, ahead_m, beams)
             for preset in presets:
-                r = min((time_preset(preset, scans, args.steps) for _ in range(args.rounds)),
+                r = min((time_preset(preset, scans, args.steps, args.apart_ms / 1000.0)
+                         for _ in range(args.rounds)),
                         key=lambda round_: round_["median_us"])
                 key = f"{preset}/{scene}" if beam_counts == [BEAMS] else f"{preset}/{scene}/{beams}"
                 results[key] = r
@@ -105,7 +117,7 @@ def main() -> None:
                       f"last verdict: {r['reason']})")
     print(json.dumps({"benchmark": "control_step", "beams": beam_counts if len(beam_counts) > 1
                       else beam_counts[0], "steps": args.steps, "rounds": args.rounds,
-                      "cpus": os.cpu_count(), "python": platform.python_version(),
+                      "apart_ms": args.apart_ms, "cpus": os.cpu_count(), "python": platform.python_version(),
                       "numpy": np.__version__, "results": results}))
 
 
