@@ -87,6 +87,9 @@ class World:
         self._free_normals = np.column_stack([self._edges[:, 1], -self._edges[:, 0]])
         self._free_normals[: len(self.segments) - sum(len(o) - 1 for o in outlines)] = 0.0
         self._tiles: dict[float, _Tiles] = {}  # by search radius, built when first asked
+        # The last `facing` asked and its answer: the lidar and the wall distance ask the same
+        # one for every scan (the same pose, both within the lidar's 10 m white range).
+        self._last_facing: tuple[float, float, float, np.ndarray | slice] | None = None
         self.obstacles = tuple(obstacles)
         self.radii = np.array([o.radius_m for o in obstacles], dtype=np.float64)
         self.reflectances = np.array([o.reflectance for o in obstacles], dtype=np.float64)
@@ -138,12 +141,16 @@ class World:
         and of a map's outline only the segments whose free side faces the point, since a
         line from the point to an outline segment's back crosses a front face first, nearer.
         """
+        last = self._last_facing
+        if last is not None and last[:3] == (x_m, y_m, radius_m):
+            return last[3]
         near = self._near(x_m, y_m, radius_m)
-        if not self._one_sided:
-            return near
-        a, n = self.segments[near, :2], self._free_normals[near]
-        front = ((x_m - a[:, 0]) * n[:, 0] + (y_m - a[:, 1]) * n[:, 1]) >= 0.0
-        return front.nonzero()[0] if isinstance(near, slice) else near[front]
+        if self._one_sided:
+            a, n = self.segments[near, :2], self._free_normals[near]
+            front = ((x_m - a[:, 0]) * n[:, 0] + (y_m - a[:, 1]) * n[:, 1]) >= 0.0
+            near = front.nonzero()[0] if isinstance(near, slice) else near[front]
+        self._last_facing = (x_m, y_m, radius_m, near)
+        return near
 
     def _near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray | slice:
         """The segments (indices, or a slice) of the tile under (x, y): every segment within
@@ -170,15 +177,15 @@ class World:
         every segment within `WALL_SEARCH_M` of it: exact whenever the broad phase's reach
         from the nearest of them stays inside that radius (always, but in open space).
         """
-        segments = self.segments
+        segments, far = self.segments, None
         near = self._near(poses[0, 0], poses[0, 1], WALL_SEARCH_M)
         if not isinstance(near, slice) and near.size:
             cut = segments[near]
-            far = point_segment_distance(poses[0, :2], cut[:, :2], cut[:, 2:]).min()
-            if far + broad_phase_reach_m(poses, x_span, half_width) <= WALL_SEARCH_M:
-                segments = cut
+            to_cut = point_segment_distance(poses[0, :2], cut[:, :2], cut[:, 2:])
+            if to_cut.min() + broad_phase_reach_m(poses, x_span, half_width) <= WALL_SEARCH_M:
+                segments, far = cut, to_cut
         return footprint_clearance(poses, x_span, half_width, segments, centers, self.radii,
-                                   present)
+                                   present, far)
 
     def wall_distance_m(self, pose: tuple[float, float, float], side: float) -> float:
         """True distance from the lidar to the nearest wall point on one side of the car.
@@ -282,11 +289,12 @@ def in_car_frames(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_width: float,
                         segments: np.ndarray, centers: np.ndarray, radii: np.ndarray,
-                        present: np.ndarray) -> np.ndarray:
+                        present: np.ndarray, far: np.ndarray | None = None) -> np.ndarray:
     """Clearance (K,) of the footprint at each of K poses to the walls and present circles.
 
     `segments` (S, 4) are fixed; `centers` (K, C, 2) and `present` (K, C) give the obstacles at
-    each pose's time. 0 means touching or overlapping; infinity, nothing in the world.
+    each pose's time. 0 means touching or overlapping; infinity, nothing in the world. `far`
+    (S,): each segment's distance from the first pose's lidar, when the caller has it.
     """
     best = np.full(len(poses), np.inf)
     if len(segments):
@@ -297,7 +305,8 @@ def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_wid
         # dist(c, s) - path - body: only the segments within 2 path + body + outside of the
         # nearest one's distance can be nearest to any footprint, and only they are measured
         # exactly, pose by pose.
-        far = point_segment_distance(poses[0, :2], segments[:, :2], segments[:, 2:])
+        if far is None:
+            far = point_segment_distance(poses[0, :2], segments[:, :2], segments[:, 2:])
         segments = segments[far <= far.min() + broad_phase_reach_m(poses, x_span, half_width)]
         segs = in_car_frames(poses, segments.reshape(-1, 2)).reshape(len(poses), -1, 4)
         best = segments_box_distance(segs, x_span, half_width).min(axis=1)
