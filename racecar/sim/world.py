@@ -177,15 +177,16 @@ class World:
         every segment within `WALL_SEARCH_M` of it: exact whenever the broad phase's reach
         from the nearest of them stays inside that radius (always, but in open space).
         """
-        segments, far = self.segments, None
+        segments, broad = self.segments, None
         near = self._near(poses[0, 0], poses[0, 1], WALL_SEARCH_M)
         if not isinstance(near, slice) and near.size:
             cut = segments[near]
-            to_cut = point_segment_distance(poses[0, :2], cut[:, :2], cut[:, 2:])
-            if to_cut.min() + broad_phase_reach_m(poses, x_span, half_width) <= WALL_SEARCH_M:
-                segments, far = cut, to_cut
+            far = point_segment_distance(poses[0, :2], cut[:, :2], cut[:, 2:])
+            reach = broad_phase_reach_m(poses, x_span, half_width)
+            if far.min() + reach <= WALL_SEARCH_M:
+                segments, broad = cut, (far, reach)
         return footprint_clearance(poses, x_span, half_width, segments, centers, self.radii,
-                                   present, far)
+                                   present, broad)
 
     def wall_distance_m(self, pose: tuple[float, float, float], side: float) -> float:
         """True distance from the lidar to the nearest wall point on one side of the car.
@@ -289,12 +290,14 @@ def in_car_frames(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_width: float,
                         segments: np.ndarray, centers: np.ndarray, radii: np.ndarray,
-                        present: np.ndarray, far: np.ndarray | None = None) -> np.ndarray:
+                        present: np.ndarray,
+                        broad: tuple[np.ndarray, float] | None = None) -> np.ndarray:
     """Clearance (K,) of the footprint at each of K poses to the walls and present circles.
 
     `segments` (S, 4) are fixed; `centers` (K, C, 2) and `present` (K, C) give the obstacles at
-    each pose's time. 0 means touching or overlapping; infinity, nothing in the world. `far`
-    (S,): each segment's distance from the first pose's lidar, when the caller has it.
+    each pose's time. 0 means touching or overlapping; infinity, nothing in the world.
+    `broad`: the broad phase's inputs when the caller has them, each segment's distance (S,)
+    from the first pose's lidar and `broad_phase_reach_m`.
     """
     best = np.full(len(poses), np.inf)
     if len(segments):
@@ -305,9 +308,10 @@ def footprint_clearance(poses: np.ndarray, x_span: tuple[float, float], half_wid
         # dist(c, s) - path - body: only the segments within 2 path + body + outside of the
         # nearest one's distance can be nearest to any footprint, and only they are measured
         # exactly, pose by pose.
-        if far is None:
-            far = point_segment_distance(poses[0, :2], segments[:, :2], segments[:, 2:])
-        segments = segments[far <= far.min() + broad_phase_reach_m(poses, x_span, half_width)]
+        far, reach = broad if broad is not None else (
+            point_segment_distance(poses[0, :2], segments[:, :2], segments[:, 2:]),
+            broad_phase_reach_m(poses, x_span, half_width))
+        segments = segments[far <= far.min() + reach]
         segs = in_car_frames(poses, segments.reshape(-1, 2)).reshape(len(poses), -1, 4)
         best = segments_box_distance(segs, x_span, half_width).min(axis=1)
     if radii.size:
