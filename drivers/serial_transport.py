@@ -31,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+from typing import Any
 
 import serial
 
@@ -41,8 +42,7 @@ _LOGGER = logging.getLogger(__name__)
 
 def write(transport: asyncio.WriteTransport, data: bytes) -> None:
     """Write `data`; DeviceLostError (the transport aborted) if the port does not take it all."""
-    port = transport.get_extra_info("serial")
-    fd = getattr(port, "fd", None) if port is not None and port.is_open else None
+    port, fd = _serial_port(transport)
     if fd is None or transport.is_closing() or transport.get_write_buffer_size():
         transport.write(data)  # a closing transport drops it, as before
         return
@@ -64,8 +64,7 @@ def write(transport: asyncio.WriteTransport, data: bytes) -> None:
 def read_directly(transport: asyncio.BaseTransport) -> None:
     """Make the transport's serial port read with one non-blocking read(2) a call (see the
     module docstring); a transport without a pyserial port (TCP) is left as it is."""
-    port = transport.get_extra_info("serial")
-    fd = getattr(port, "fd", None) if port is not None and port.is_open else None
+    port, fd = _serial_port(transport)
     if fd is None:
         return
 
@@ -83,3 +82,9 @@ def read_directly(transport: asyncio.BaseTransport) -> None:
         return data
 
     port.read = read
+
+
+def _serial_port(transport: asyncio.BaseTransport) -> tuple[Any, int | None]:
+    """The transport's pyserial port and its file descriptor (None: no open pyserial port)."""
+    port = transport.get_extra_info("serial")
+    return port, getattr(port, "fd", None) if port is not None and port.is_open else None
