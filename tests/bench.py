@@ -73,6 +73,18 @@ def is_forward(command: Command) -> bool:
         command.duty > 0 if isinstance(command, SetDuty) else command.erpm > 0)
 
 
+# A launcher prelude's switch: `_armed` turns True when the test sends the daemon SIGUSR1, so
+# the part it replaces acts once, at the moment the test chooses.
+ARMED_BY_SIGUSR1 = """
+import signal
+_armed = False
+def _arm(signum, frame):
+    global _armed
+    _armed = True
+signal.signal(signal.SIGUSR1, _arm)
+"""
+
+
 def launcher(prelude: str) -> str:
     """Code for `Bench(launcher=...)`: `prelude` (which replaces one part of the daemon), then
     `racecar run` on the config path the bench passes."""

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import Bench, Switchable, is_forward, launcher, servo_to_steering, walls
+from bench import (ARMED_BY_SIGUSR1, Bench, Switchable, is_forward, launcher,
+                   servo_to_steering, walls)
 from drivers.vesc import SetCurrentBrake, SetServoPos
 
 REPO = Path(__file__).resolve().parent.parent
@@ -198,15 +199,10 @@ def write_into_a_dead_port(name: str) -> str:
     it with EIO: the race of the test above, lost every time. Both drivers write through
     `drivers.serial_transport.write`. The wait is bounded, so a test gone wrong fails instead
     of hanging."""
-    return launcher(f"""
+    return launcher(ARMED_BY_SIGUSR1 + f"""
 import select
-import signal
 import drivers.serial_transport
 _write = drivers.serial_transport.write
-_armed = False
-def _arm(signum, frame):
-    global _armed
-    _armed = True
 def write(transport, data):
     global _armed
     port = transport.get_extra_info("serial")
@@ -217,7 +213,6 @@ def write(transport, data):
         poller.register(port.fd, select.POLLHUP)
         poller.poll(10_000)
     return _write(transport, data)
-signal.signal(signal.SIGUSR1, _arm)
 drivers.serial_transport.write = write
 """)
 
@@ -352,14 +347,9 @@ def test_sigterm_brakes_centres_and_exits_0(tmp_path: Path) -> None:
     run(scenario())
 
 
-STOP_WITH_A_SCAN_PENDING = launcher("""
-import signal
+STOP_WITH_A_SCAN_PENDING = launcher(ARMED_BY_SIGUSR1 + """
 from racecar.daemon import Daemon
 _on_scan = Daemon._on_scan
-_armed = False
-def _arm(signum, frame):
-    global _armed
-    _armed = True
 def on_scan(self, scan):
     global _armed
     _on_scan(self, scan)
@@ -367,7 +357,6 @@ def on_scan(self, scan):
         _armed = False
         self._finish(0, "signal SIGTERM, a scan pending")
 Daemon._on_scan = on_scan
-signal.signal(signal.SIGUSR1, _arm)
 """)
 
 
