@@ -118,6 +118,9 @@ _SHORT_MAX = 255
 # Start, length and CRC + end around the payload.
 _SHORT_OVERHEAD = 1 + 1 + 3
 _LONG_OVERHEAD = 1 + 2 + 3
+# Plain ints and a compiled layout: every command of every scan is framed here.
+_SHORT, _LONG = int(Start.SHORT), int(Start.LONG)
+_TAIL = struct.Struct(">HB")  # CRC, end byte
 
 
 def crc16(payload: bytes) -> int:
@@ -134,8 +137,8 @@ def frame(payload: bytes, max_payload: int = DEFAULT_MAX_PAYLOAD) -> bytes:
     n = len(payload)
     if not 1 <= n <= max_payload:
         raise ValueError(f"payload of {n} bytes, the VESC takes 1..{max_payload}")
-    head = bytes([Start.SHORT, n]) if n <= _SHORT_MAX else bytes([Start.LONG]) + struct.pack(">H", n)
-    return head + payload + struct.pack(">HB", crc16(payload), END)
+    head = bytes((_SHORT, n)) if n <= _SHORT_MAX else struct.pack(">BH", _LONG, n)
+    return head + payload + _TAIL.pack(crc16(payload), END)
 
 
 def encode(message: Command | Reply, firmware: Firmware) -> bytes:

@@ -24,6 +24,7 @@ cannot be decoded raise `drivers.errors.FramingError`.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass, fields
@@ -118,6 +119,24 @@ def _check_id(payload: bytes, comm: CommId, firmware: Firmware, size: int) -> No
 # --- commands (host to VESC) -----------------------------------------------------------------
 
 
+# A command's layout, worked out once per class: every motor command of every scan is built and
+# encoded on the daemon's hot path, where `dataclasses.fields` and a format string per call were
+# most of the cost.
+@functools.cache
+def _argument(cls: type[_Command]) -> tuple[str, float, float] | None:
+    """(field name, lowest, highest accepted value), or None for a command without one."""
+    if not cls.FORMAT:
+        return None
+    bits = 8 * struct.calcsize(">" + cls.FORMAT) - 1
+    low, high = cls.RANGE or (-(2.0**bits) / cls.SCALE, (2.0**bits - 1) / cls.SCALE)
+    return fields(cls)[0].name, low, high  # type: ignore[arg-type]
+
+
+@functools.cache
+def _id_byte(comm: CommId, firmware: Firmware) -> bytes:
+    return bytes([wire_id(comm, firmware)])
+
+
 class _Command:
     """A command: one COMM id byte, then at most one scaled integer argument.
 
@@ -133,17 +152,17 @@ class _Command:
     RANGE: ClassVar[tuple[float, float] | None] = None
 
     def __post_init__(self) -> None:
-        if self.FORMAT:
-            name = fields(self)[0].name  # type: ignore[arg-type]
-            bits = 8 * struct.calcsize(">" + self.FORMAT) - 1
-            low, high = self.RANGE or (-(2.0**bits) / self.SCALE, (2.0**bits - 1) / self.SCALE)
+        argument = _argument(type(self))
+        if argument is not None:
+            name, low, high = argument
             _check_range(name, getattr(self, name), low, high)
 
     def to_bytes(self, firmware: Firmware) -> bytes:
-        head = bytes([wire_id(self.COMM, firmware)])
-        if not self.FORMAT:
+        head = _id_byte(self.COMM, firmware)
+        argument = _argument(type(self))
+        if argument is None:
             return head
-        name = fields(self)[0].name  # type: ignore[arg-type]
+        name = argument[0]
         raw = _scaled(getattr(self, name), self.SCALE, name)
         return head + _pack(self.FORMAT, raw, name)
 

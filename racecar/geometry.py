@@ -21,6 +21,9 @@ from drivers.types import Beam, Scan
 # widened by the arc's deviation so the approximation stays conservative.
 _STRAIGHT_CURVATURE = 1e-4
 _TWO_PI = 2.0 * math.pi
+# The classes as plain ints for the per-scan comparisons: an enum member costs a class
+# attribute look-up through the enum's metaclass on every use.
+_RANGE, _NO_ECHO, _TOO_NEAR = int(Beam.RANGE), int(Beam.NO_ECHO), int(Beam.TOO_NEAR)
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,8 +66,8 @@ class ScanPoints:
 
     def __init__(self) -> None:
         self.angles = np.empty(0)
-        self.cos = np.empty(0)
-        self.sin = np.empty(0)
+        self._cos_sin = np.empty((2, 0))
+        self.cos, self.sin = self._cos_sin
         self.usable = np.empty(0, dtype=bool)
         self.no_echo = np.empty(0, dtype=bool)
         self.too_near = np.empty(0, dtype=bool)
@@ -72,8 +75,8 @@ class ScanPoints:
         self._positive = np.empty(0, dtype=bool)
         self.detection_range_m = 0.0
         self.r = np.empty(0)
-        self.x = np.empty(0)
-        self.y = np.empty(0)
+        self._xy = np.empty((2, 0))
+        self.x, self.y = self._xy
 
     def update(self, scan: Scan) -> None:
         angles = scan.angles_rad
@@ -81,8 +84,9 @@ class ScanPoints:
         # (and a -0.0 for a 0.0 costs no more than a needless rebuild).
         if angles is not self.angles and angles.tobytes() != self.angles.tobytes():
             self.angles = angles
-            self.cos = np.cos(angles)
-            self.sin = np.sin(angles)
+            # cos and sin (and x and y) are the rows of one array: one multiply makes both.
+            self._cos_sin = np.stack((np.cos(angles), np.sin(angles)))
+            self.cos, self.sin = self._cos_sin
             n = angles.size
             self.usable = np.empty(n, dtype=bool)
             self.no_echo = np.empty(n, dtype=bool)
@@ -90,22 +94,21 @@ class ScanPoints:
             self.error = np.empty(n, dtype=bool)
             self._positive = np.empty(n, dtype=bool)
             self.r = np.empty(n)
-            self.x = np.empty(n)
-            self.y = np.empty(n)
+            self._xy = np.empty((2, n))
+            self.x, self.y = self._xy
         ranges, beams = scan.ranges_m, scan.beams
         np.isfinite(ranges, out=self.usable)
-        self.usable &= beams == Beam.RANGE
+        self.usable &= beams == _RANGE
         self.usable &= np.greater(ranges, 0.0, out=self._positive)
-        np.equal(beams, Beam.NO_ECHO, out=self.no_echo)
-        np.equal(beams, Beam.TOO_NEAR, out=self.too_near)
+        np.equal(beams, _NO_ECHO, out=self.no_echo)
+        np.equal(beams, _TOO_NEAR, out=self.too_near)
         np.logical_or(self.usable, self.no_echo, out=self.error)
         self.error |= self.too_near
         np.logical_not(self.error, out=self.error)
         self.detection_range_m = scan.detection_range_m
         self.r.fill(np.nan)
         np.copyto(self.r, ranges, where=self.usable)
-        np.multiply(self.r, self.cos, out=self.x)
-        np.multiply(self.r, self.sin, out=self.y)
+        np.multiply(self.r, self._cos_sin, out=self._xy)
 
     @property
     def field_of_view(self) -> tuple[float, float]:

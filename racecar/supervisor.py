@@ -35,6 +35,9 @@ import numpy as np
 from drivers.types import Beam, Scan
 from racecar.config import DaemonConfig
 
+# A plain int for the per-scan comparison (an enum member is a metaclass look-up per use).
+_MEASURED_BELOW = int(Beam.NO_ECHO)
+
 
 class Health(str, enum.Enum):
     STARTING = "starting"  # waiting for both devices and a run of healthy scans
@@ -133,7 +136,7 @@ class Supervisor:
             return "timestamp did not advance"
         beams = scan.beams
         # One comparison for both: RANGE is 0 and NO_ECHO 1, the only classes below TOO_NEAR.
-        measured = np.count_nonzero(beams <= Beam.NO_ECHO)
+        measured = np.count_nonzero(beams <= _MEASURED_BELOW)
         fraction = measured / max(1, beams.size)
         if fraction < self._cfg.min_valid_fraction:
             return f"only {100 * fraction:.0f} % of beams measured (a range or no echo)"
