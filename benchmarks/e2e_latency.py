@@ -76,7 +76,7 @@ from drivers.emulated.hokuyo import EmulatedHokuyo
 from drivers.emulated.ports import PtyPort, without_gc_pauses
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.hokuyo_models import MODELS
-from drivers.vesc import SetCurrentBrake, SetDuty, SetRpm, SetServoPos
+from drivers.vesc import GetValuesRequest, SetCurrentBrake, SetDuty, SetRpm, SetServoPos
 
 REPO = Path(__file__).resolve().parent.parent
 MODEL = "UST-10LX"
@@ -382,8 +382,17 @@ class Session:
             Path(dump).write_text(json.dumps({"sent_s": sent[first:total].tolist(), "history": [
                 (t, type(c).__name__, str(c)) for t, c in history], "latency_s": {
                 str(i): answered[i] for i in measured if i in answered}}))
+        # How old the newest GET_VALUES request was when each scan was sent: the telemetry the
+        # step then reads is that old, less the reply's own time (the daemon's, not the floor's).
+        polls = np.array([t for t, c in history if isinstance(c, GetValuesRequest)])
+        scan_s = sent[first:total]
+        newest = np.searchsorted(polls, scan_s, side="right") - 1
+        request_age_ms = (scan_s[newest >= 0] - polls[newest[newest >= 0]]) * 1e3
+        in_window = np.count_nonzero((polls >= scan_s[0]) & (polls <= scan_s[-1])) if scan_s.size else 0
         window = gaps[first:total]
         return {
+            "polls_per_scan": in_window / max(1, scan_s.size - 1),
+            "request_age_ms": request_age_ms,
             "scans": len(measured), "latencies_ms": latencies, "skipped": skipped,
             "held_after_emulator_stall": held,
             "emulator_late_scans": int((window > 1.5 * 0.025).sum()),

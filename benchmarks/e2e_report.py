@@ -12,6 +12,7 @@ import numpy as np
 def summary(runs: list[dict[str, object]]) -> dict[str, object]:
     """The runs of one kind pooled: every latency together, CPU over all their windows."""
     latencies = np.concatenate([r["latencies_ms"] for r in runs])  # type: ignore[misc]
+    ages = np.concatenate([r["request_age_ms"] for r in runs])  # type: ignore[misc]
     cpu = sum(float(r["cpu_s"]) for r in runs)  # type: ignore[arg-type]
     wall = sum(float(r["window_s"]) for r in runs)  # type: ignore[arg-type]
     window_scans = sum(int(r["window_scans"]) for r in runs)  # type: ignore[call-overload]
@@ -24,6 +25,10 @@ def summary(runs: list[dict[str, object]]) -> dict[str, object]:
                        "keepalives", "unmatched_commands", "live_view_messages",
                        "live_view_bytes")},
         "answered": int(latencies.size),
+        "polls_per_scan": float(np.mean([r["polls_per_scan"] for r in runs])),  # type: ignore[arg-type]
+        # The floor asks for no telemetry: no ages.
+        "request_age_median_ms": float(np.median(ages)) if ages.size else None,
+        "request_age_max_ms": float(ages.max()) if ages.size else None,
         "emulator_worst_gap_ms": max(float(r["emulator_worst_gap_ms"]) for r in runs),  # type: ignore[arg-type]
         **percentiles(latencies),
         "mean_ms": float(latencies.mean()),
@@ -99,6 +104,12 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
     print(f"  daemon: skipped {daemon['skipped']} of {daemon['scans']} scans; "
           f"{daemon['keepalives']} keep-alives, {daemon['unmatched_commands']} unmatched "
           f"commands; peak RSS {daemon['peak_rss_mb']:.1f} MB")
+    if daemon["polls_per_scan"]:
+        print(f"  the daemon's GET_VALUES: {daemon['polls_per_scan']:.2f} requests a scan; the newest "
+              f"was {daemon['request_age_median_ms']:.1f} ms old at a scan's sending (median; "
+              f"max {daemon['request_age_max_ms']:.1f} ms)"
+              + (f"; the peer's {peer['polls_per_scan']:.2f}, {peer['request_age_median_ms']:.1f} "
+                 f"ms (max {peer['request_age_max_ms']:.1f})" if peer else ""))
     print(f"  the emulator (this process) sent {daemon['emulator_late_scans']} scans over 1.5 "
           f"periods late during the daemon's runs (worst gap {daemon['emulator_worst_gap_ms']:.1f} "
           f"ms); {daemon['held_after_emulator_stall']} scans were answered by the supervisor's "

@@ -11,7 +11,9 @@ Two ways to use it:
   demand; every failure is a typed `drivers.errors` exception naming the port and what failed.
 - `VescLink`, supervised (the daemon): `run()` connects, learns the firmware, polls GET_VALUES
   on a loop timer, reports state changes (`LinkState`) and telemetry through callbacks, and
-  reconnects with exponential back-off until cancelled.
+  reconnects with exponential back-off until cancelled. `poll_at(t)` lets the caller move the
+  next poll (the daemon times it just before each expected scan); the rate's own beat resumes
+  from that poll, so the polls never stop when the caller's calls do.
 
 What it owns: the port, the request/reply matching and the polling. What it must not do:
 decide or repeat a motor command. `send` writes exactly the command it is given, once; there is
@@ -398,6 +400,10 @@ class VescLink:
         self._latest: Telemetry | None = None
         self._answered = True
         self._next_poll = 0.0
+        self._last_poll = float("-inf")
+        # poll_at may delay a poll past the beat, but never so far that one lost reply turns
+        # the telemetry stale: two chances of a reply within the timeout.
+        self._max_poll_gap_s = max(self._poll_period_s, 0.5 * telemetry_timeout_s)
         self._stale_at = 0.0  # loop time at which READY turns STALE unless a reply comes first
         self._timer: asyncio.TimerHandle | None = None  # the one timer: polls and staleness
         self._fault_clear_replies = fault_clear_replies
@@ -503,10 +509,28 @@ class VescLink:
         if now >= self._next_poll and not self._poll(now):
             self._timer = None  # the port is gone: connection_lost is on its way and ends _serve
             return
+        self._arm(loop)
+
+    def _arm(self, loop: asyncio.AbstractEventLoop) -> None:
         due = self._next_poll
         if self._state == LinkState.READY:
             due = min(due, self._stale_at)
         self._timer = loop.call_at(due, self._wake)
+
+    def poll_at(self, when_s: float) -> None:
+        """Send the next GET_VALUES at `when_s` (loop time, which is time.monotonic()) instead
+        of on the rate's beat, earlier or later; the beat resumes from that poll. Ignored while
+        not connected, and when it would leave more than `_max_poll_gap_s` since the last poll.
+
+        The daemon asks for the poll a lead before each expected scan: the reply is then in,
+        and handled, before the scan, so the gate judges telemetry about the lead old instead
+        of anywhere within a poll period, and no reply's handling delays a scan's command."""
+        timer = self._timer
+        if timer is None or when_s > self._last_poll + self._max_poll_gap_s:
+            return
+        timer.cancel()
+        self._next_poll = when_s
+        self._arm(asyncio.get_running_loop())
 
     def _poll(self, now: float) -> bool:
         """Ask GET_VALUES; False if the port is gone."""
@@ -518,6 +542,7 @@ class VescLink:
         except DeviceLostError:
             return False
         self._answered = False
+        self._last_poll = now
         # Fixed-rate schedule on loop.time(); after a stall, skip the missed slots.
         self._next_poll = max(self._next_poll + self._poll_period_s, now)
         return True

@@ -166,6 +166,10 @@ class VescConfig:
                                      doc="how often GET_VALUES is polled")
     telemetry_timeout_s: float = param(0.1, lo=0.01, hi=10.0,
                                        doc="telemetry older than this is stale")
+    telemetry_lead_s: float = param(0.005, lo=0.0, hi=0.02,
+                                    doc="while scans flow, GET_VALUES is asked this long before "
+                                        "each expected scan instead of on the rate's beat; 0: "
+                                        "on the beat")
     reopen_backoff_max_s: float = param(2.0, lo=0.01, hi=60.0,
                                         doc="longest wait between attempts to reopen a lost port")
 

@@ -2,7 +2,8 @@
 
     Hokuyo ─on_scan─▶ newest-wins slot ─▶ Supervisor (may the car move?) ─▶ MotorOutput.drive
                                           joystick (dead-man, teleop) ─┘  (pipeline → gate → VESC)
-    VESC ─on_telemetry─▶ latest Telemetry (the gate's measured speed)
+    VESC ─on_telemetry─▶ latest Telemetry (the gate's measured speed; each scan asks for the
+                         next GET_VALUES just before the scan after it)
     tick timer ─▶ keep-alive (repeat a fresh decision, else brake), staleness, status line,
                   WATCHDOG=1; one timer, re-armed by every scan (without a joystick): it
                   wakes when the next of these is due, not on a fixed beat
@@ -383,6 +384,11 @@ class Daemon:
                              desired=pipeline.desired, latency_s=latency_s)
         self._status.scans += 1
         self._log_state()
+        lead_s = self._config.vesc.telemetry_lead_s
+        if lead_s > 0.0 and self._vesc is not None:
+            # The next GET_VALUES just before the next scan (VescLink.poll_at): its reply is
+            # handled before that scan comes, and is then about lead_s old.
+            self._vesc.poll_at(scan.host_time_s + self._supervisor_period() - lead_s)
         # The write moved the keep-alive on and the healthy scan the stale time: move the one
         # deadline timer with them, so the tick sleeps while scans flow instead of waking
         # every keep-alive period to find nothing due. Not with a joystick: there the tick's

@@ -183,6 +183,36 @@ def test_link_polls_at_the_configured_rate() -> None:
     run(main())
 
 
+def test_poll_at_moves_the_next_poll_and_the_beat_resumes_from_it() -> None:
+    # Scenario: a 4 Hz beat (a poll every 0.25 s) and a 2 s timeout, so poll_at may leave up to
+    # 1 s between polls. Action: move the next poll 0.7 s past the last one (later than the
+    # beat), then ask for one 1.5 s past (beyond the gap). Outcome: the first goes out no
+    # sooner than asked and the beat follows it; the second is ignored, the beat's poll comes.
+    async def main() -> None:
+        vesc = EmulatedVesc()
+        rec = Recorder()
+        async with PtyPort(vesc) as port, running(rec.link(port.path, poll_rate_hz=4.0,
+                                                           telemetry_timeout_s=2.0)) as link:
+            def polls() -> list[float]:
+                return [t for t, _ in vesc.commands(GetValuesRequest)]
+
+            await until(lambda: len(polls()) >= 1)
+            n, last = len(polls()), polls()[-1]
+            asked = last + 0.7
+            link.poll_at(asked)
+            await until(lambda: len(polls()) > n, timeout_s=3.0)
+            assert polls()[n] >= asked  # not early; a stall can only make it later
+            # The beat resumes from the moved poll: the next comes without any call (if it did
+            # not, none would come at all).
+            await until(lambda: len(polls()) > n + 1, timeout_s=3.0)
+            n, last = len(polls()), polls()[-1]
+            link.poll_at(last + 1.5)  # beyond the 1 s gap: ignored
+            # The beat's poll 0.25 s on comes long before the ignored 1.5 s one would have.
+            await until(lambda: len(polls()) > n, timeout_s=1.2)
+            assert link.state == LinkState.READY
+    run(main())
+
+
 def test_link_reports_stale_then_resumed() -> None:
     async def main() -> None:
         vesc = EmulatedVesc()
