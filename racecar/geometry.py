@@ -57,7 +57,9 @@ class ScanPoints:
     within the sensor's range: free space as far as `detection_range_m`, the scan's own),
     `too_near` (something at or inside the minimum range) and `error` (everything else,
     a RANGE beam without a finite positive range included): what each means for motion is
-    the gate's to decide, and the wall follower uses the usable points alone. `cos`/`sin` are recomputed only when the angle
+    the gate's to decide, and the wall follower uses the usable points alone. `xy` holds `x`
+    and `y` as its two rows (and `cos_sin` `cos` and `sin`), so a stage can take both of a set
+    of beams with one index. `cos`/`sin` are recomputed only when the angle
     array changes (a new array with other values; an array is taken as immutable once handed
     over, as a frozen `Scan`'s contents are), and `angles` is then that new array: a stage
     caching masks built from the angles keeps the array it built them from and rebuilds when
@@ -66,8 +68,8 @@ class ScanPoints:
 
     def __init__(self) -> None:
         self.angles = np.empty(0)
-        self._cos_sin = np.empty((2, 0))
-        self.cos, self.sin = self._cos_sin
+        self.cos_sin = np.empty((2, 0))
+        self.cos, self.sin = self.cos_sin
         self.usable = np.empty(0, dtype=bool)
         self.no_echo = np.empty(0, dtype=bool)
         self.too_near = np.empty(0, dtype=bool)
@@ -75,8 +77,8 @@ class ScanPoints:
         self._positive = np.empty(0, dtype=bool)
         self.detection_range_m = 0.0
         self.r = np.empty(0)
-        self._xy = np.empty((2, 0))
-        self.x, self.y = self._xy
+        self.xy = np.empty((2, 0))
+        self.x, self.y = self.xy
 
     def update(self, scan: Scan) -> None:
         angles = scan.angles_rad
@@ -85,8 +87,8 @@ class ScanPoints:
         if angles is not self.angles and angles.tobytes() != self.angles.tobytes():
             self.angles = angles
             # cos and sin (and x and y) are the rows of one array: one multiply makes both.
-            self._cos_sin = np.stack((np.cos(angles), np.sin(angles)))
-            self.cos, self.sin = self._cos_sin
+            self.cos_sin = np.stack((np.cos(angles), np.sin(angles)))
+            self.cos, self.sin = self.cos_sin
             n = angles.size
             self.usable = np.empty(n, dtype=bool)
             self.no_echo = np.empty(n, dtype=bool)
@@ -94,8 +96,8 @@ class ScanPoints:
             self.error = np.empty(n, dtype=bool)
             self._positive = np.empty(n, dtype=bool)
             self.r = np.empty(n)
-            self._xy = np.empty((2, n))
-            self.x, self.y = self._xy
+            self.xy = np.empty((2, n))
+            self.x, self.y = self.xy
         ranges, beams = scan.ranges_m, scan.beams
         np.isfinite(ranges, out=self.usable)
         self.usable &= beams == _RANGE
@@ -108,7 +110,7 @@ class ScanPoints:
         self.detection_range_m = scan.detection_range_m
         self.r.fill(np.nan)
         np.copyto(self.r, ranges, where=self.usable)
-        np.multiply(self.r, self._cos_sin, out=self._xy)
+        np.multiply(self.r, self.cos_sin, out=self.xy)
 
     @property
     def field_of_view(self) -> tuple[float, float]:
@@ -116,6 +118,15 @@ class ScanPoints:
         if self.angles.size == 0:
             return (0.0, 0.0)
         return (float(self.angles.min()), float(self.angles.max()))
+
+
+def beams_of(mask: np.ndarray) -> slice | np.ndarray:
+    """The beams `mask` selects, as a slice when they are consecutive (a scan's angles in
+    order: indexing by it is a view, not a copy), else as their indices."""
+    beams = np.flatnonzero(mask)
+    if beams.size and beams[-1] - beams[0] + 1 == beams.size:
+        return slice(int(beams[0]), int(beams[-1]) + 1)
+    return beams
 
 
 def swept_mask(x: np.ndarray, y: np.ndarray, box: Footprint, steering_rad: float,

@@ -52,7 +52,7 @@ from racecar.actuation import measured_speed_mps
 from racecar.command import DriveCommand, StopReason
 from racecar.config import (Config, NoEcho, SafetyConfig, SafetyMethod, SpeedSource,
                             StoppingModel)
-from racecar.geometry import Footprint, ScanPoints, median_of_lowest, swept_mask
+from racecar.geometry import Footprint, ScanPoints, beams_of, median_of_lowest, swept_mask
 
 # The footprint test needs usable ranges over the forward half plane: the swept region of any
 # steering angle the car can take lies in it (apart from the car's own rear, which the lidar
@@ -178,6 +178,7 @@ class Gate:
         self._masks_angles: np.ndarray | None = None  # the angle array the masks are for
         self._cones: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.empty(0, dtype=bool),) * 3
         self._region = np.empty(0, dtype=bool)
+        self._region_sel: slice | np.ndarray = slice(0, 0)  # the same beams, to index by
         self._region_beams = 0
         self._latched_reason: StopReason | None = None
         self._clear_since_s: float | None = None
@@ -220,6 +221,7 @@ class Gate:
         else:
             self._region = np.abs(angles) <= _FORWARD_HALF_ANGLE_RAD
         self._region_beams = int(np.count_nonzero(self._region))
+        self._region_sel = beams_of(self._region)
         self._masks_angles = points.angles
 
     def _assumed_speed(self, desired_mps: float, telemetry: Telemetry | None,
@@ -301,9 +303,9 @@ class Gate:
     def _obstacle_points(self, points: ScanPoints) -> tuple[np.ndarray, np.ndarray]:
         """The points the footprint must not touch: every usable one, and each beam too near
         where the gate looks, placed at TOO_NEAR_RANGE_M (NaN elsewhere)."""
-        near = points.too_near & self._region
-        if not near.any():
+        if not points.too_near[self._region_sel].any():
             return points.x, points.y
+        near = points.too_near & self._region
         return (np.where(near, TOO_NEAR_RANGE_M * points.cos, points.x),
                 np.where(near, TOO_NEAR_RANGE_M * points.sin, points.y))
 
@@ -402,7 +404,7 @@ class Gate:
         cfg = self._cfg
         nan = math.nan
         # Only errors say nothing: no echo is free space, too near an obstacle.
-        seen = self._region_beams - int(np.count_nonzero(self._region & points.error))
+        seen = self._region_beams - int(np.count_nonzero(points.error[self._region_sel]))
         if seen == 0 or seen < cfg.min_valid_fraction * self._region_beams:
             return StopReason.NO_DATA, nan, nan, nan, 0
         if cfg.method is SafetyMethod.FOOTPRINT:

@@ -38,7 +38,7 @@ import numpy as np
 
 from racecar.command import DriveCommand, StopReason
 from racecar.config import Config, FitMethod, FollowSide, PidConfig, SteeringLaw
-from racecar.geometry import ScanPoints, median
+from racecar.geometry import ScanPoints, beams_of, median
 from racecar.safety import gate_footprint
 from racecar.steering_law import StateLaw
 
@@ -64,23 +64,25 @@ class WallEstimate:
     points: int
 
 
-def fit_line(x: np.ndarray, y: np.ndarray, method: FitMethod) -> tuple[float, float, float] | None:
-    """Fit a line to points; return (nx, ny, d) with n a unit normal and n.p + d = 0 on it.
+def fit_line(xy: np.ndarray, method: FitMethod) -> tuple[float, float, float] | None:
+    """Fit a line to points, the rows of `xy` being their x and y; return (nx, ny, d) with n a
+    unit normal and n.p + d = 0 on it.
 
     The normal points from the line toward the lidar, so d >= 0 is the lidar's distance and
     n.p + d the signed distance of any point p (positive on the lidar's side). None when the
     fit is degenerate: fewer than two points, all points at one place, or (OLS) a vertical line.
     """
-    n = x.size
+    n = xy.shape[1]
     if n < 2:
         return None
-    # Central moments from raw sums: five reductions, no temporaries. In metres, over a few
-    # metres, the cancellation costs nothing that matters next to the degeneracy threshold.
-    sum_x, sum_y = float(x.sum()), float(y.sum())
+    # Central moments from raw sums: five reductions (both sums in one), no temporaries. In
+    # metres, over a few metres, the cancellation costs nothing next to the degeneracy threshold.
+    x, y = xy
+    sum_x, sum_y = xy.sum(axis=1).tolist()
     mx, my = sum_x / n, sum_y / n
-    sxx = float(x @ x) - sum_x * mx
-    sxy = float(x @ y) - sum_x * my
-    syy = float(y @ y) - sum_y * my
+    sxx = float(x.dot(x)) - sum_x * mx  # ndarray.dot: the same BLAS sum as @, half the call
+    sxy = float(x.dot(y)) - sum_x * my
+    syy = float(y.dot(y)) - sum_y * my
     if method is FitMethod.OLS:
         if sxx <= _MIN_SPREAD_M2 * n:
             return None
@@ -219,8 +221,8 @@ class WallFollower:
         self._side_mask = np.empty(0, dtype=bool)
         self._joined_mask = np.empty(0, dtype=bool)
         self._cone_mask = np.empty(0, dtype=bool)
-        self._left_beams = np.empty(0, dtype=np.intp)
-        self._right_beams = np.empty(0, dtype=np.intp)
+        self._left_beams: slice | np.ndarray = slice(0, 0)
+        self._right_beams: slice | np.ndarray = slice(0, 0)
         self._forward_mask = np.empty(0, dtype=bool)
         self.last: WallEstimate | None = None
         self.mode = FollowMode.LOST
@@ -247,8 +249,8 @@ class WallFollower:
         self._cone_mask = front & (np.abs(angles) <= cone)
         # A range is positive, so a point lies on the side its beam's sine says (the turn limit
         # toward one side needs only that side's beams) and ahead when its cosine is positive.
-        self._left_beams = np.flatnonzero(points.sin > 0.0)
-        self._right_beams = np.flatnonzero(points.sin < 0.0)
+        self._left_beams = beams_of(points.sin > 0.0)
+        self._right_beams = beams_of(points.sin < 0.0)
         self._forward_mask = points.cos > 0.0
         self._masks_angles = points.angles
 
@@ -263,7 +265,7 @@ class WallFollower:
         keep = math.ceil(self._wall.keep_fraction * chosen.size)
         if keep < chosen.size:
             chosen = chosen[points.r[chosen].argpartition(keep - 1)[:keep]]
-        line = fit_line(points.x[chosen], points.y[chosen], self._wall.fit)
+        line = fit_line(points.xy.take(chosen, axis=1), self._wall.fit)
         if line is None:
             return None
         nx, ny, d = line
@@ -374,9 +376,8 @@ class WallFollower:
         stops for it. Right turns mirror y.
         """
         self._refresh_masks(points)
-        beams = self._left_beams if toward > 0.0 else self._right_beams
-        x = points.x[beams]
-        lateral = toward * points.y[beams]
+        x, y = points.xy[:, self._left_beams if toward > 0.0 else self._right_beams]
+        lateral = y if toward > 0.0 else -y
         # Between the bumpers (|x - mid| <= half the length) and in the band (NaN: never).
         near = ((np.abs(x - self._beside_mid_m) <= self._beside_half_m)
                 & (lateral > self._corridor_m) & (lateral <= self._band_m)).nonzero()[0]

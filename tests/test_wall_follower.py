@@ -63,12 +63,12 @@ def test_lookahead_predicts_the_distance_ahead_along_the_heading():
 
 def test_fit_degenerate_cases_have_defined_outcomes():
     one = np.array([1.0])
-    assert fit_line(one, one, FitMethod.OLS) is None  # fewer than two points
+    assert fit_line(np.stack((one, one)), FitMethod.OLS) is None  # fewer than two points
     same = np.array([1.0, 1.0, 1.0])
-    assert fit_line(same, same, FitMethod.TLS) is None  # all at one place
+    assert fit_line(np.stack((same, same)), FitMethod.TLS) is None  # all at one place
     x, y = np.array([1.0, 1.0, 1.0]), np.array([-1.0, 0.0, 1.0])  # the line x = 1
-    assert fit_line(x, y, FitMethod.OLS) is None  # vertical: y-on-x cannot represent it
-    nx, ny, d = fit_line(x, y, FitMethod.TLS)
+    assert fit_line(np.stack((x, y)), FitMethod.OLS) is None  # vertical: y-on-x cannot represent it
+    nx, ny, d = fit_line(np.stack((x, y)), FitMethod.TLS)
     assert (d, abs(wall_angle(nx, ny))) == pytest.approx((1.0, math.pi / 2))
 
 
