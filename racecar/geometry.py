@@ -67,17 +67,23 @@ class ScanPoints:
     """
 
     def __init__(self) -> None:
-        self.angles = np.empty(0)
-        self.cos_sin = np.empty((2, 0))
-        self.cos, self.sin = self.cos_sin
-        self.usable = np.empty(0, dtype=bool)
-        self.no_echo = np.empty(0, dtype=bool)
-        self.too_near = np.empty(0, dtype=bool)
-        self.error = np.empty(0, dtype=bool)
-        self._positive = np.empty(0, dtype=bool)
         self.detection_range_m = 0.0
-        self.r = np.empty(0)
-        self.xy = np.empty((2, 0))
+        self._allocate(np.empty(0))
+
+    def _allocate(self, angles: np.ndarray) -> None:
+        """Take `angles` as the beams' angles: their cos and sin, and the arrays for their size."""
+        self.angles = angles
+        # cos and sin (and x and y) are the rows of one array: one multiply makes both.
+        self.cos_sin = np.stack((np.cos(angles), np.sin(angles)))
+        self.cos, self.sin = self.cos_sin
+        n = angles.size
+        self.usable = np.empty(n, dtype=bool)
+        self.no_echo = np.empty(n, dtype=bool)
+        self.too_near = np.empty(n, dtype=bool)
+        self.error = np.empty(n, dtype=bool)
+        self._positive = np.empty(n, dtype=bool)
+        self.r = np.empty(n)
+        self.xy = np.empty((2, n))
         self.x, self.y = self.xy
 
     def update(self, scan: Scan) -> None:
@@ -85,19 +91,7 @@ class ScanPoints:
         # Equal bytes are equal angles; the bytes compare several times faster than the values
         # (and a -0.0 for a 0.0 costs no more than a needless rebuild).
         if angles is not self.angles and angles.tobytes() != self.angles.tobytes():
-            self.angles = angles
-            # cos and sin (and x and y) are the rows of one array: one multiply makes both.
-            self.cos_sin = np.stack((np.cos(angles), np.sin(angles)))
-            self.cos, self.sin = self.cos_sin
-            n = angles.size
-            self.usable = np.empty(n, dtype=bool)
-            self.no_echo = np.empty(n, dtype=bool)
-            self.too_near = np.empty(n, dtype=bool)
-            self.error = np.empty(n, dtype=bool)
-            self._positive = np.empty(n, dtype=bool)
-            self.r = np.empty(n)
-            self.xy = np.empty((2, n))
-            self.x, self.y = self.xy
+            self._allocate(angles)
         ranges, beams = scan.ranges_m, scan.beams
         np.isfinite(ranges, out=self.usable)
         self.usable &= beams == _RANGE
