@@ -26,15 +26,13 @@ UrgNetwork/urg_library#26, urg_c `urg_is_stable`), and anything else is "the sen
 information". It is judged twice:
 
 * at every start-up, before `MD`: a faulted sensor never starts streaming;
-* every `status_poll_s` while `MD` streams (`Hokuyo` only; asked right after a scan's
-  consumer has acted, when one comes within half a scan period of the ask's time, so the
-  reply comes between two scans and the ask costs no wake-up of its own). SCIP 2.0 lets the
-  host send commands while another is being answered and answers each in turn, as a complete
-  reply with its own echo (C-42-03320B p10; hokuyolx documents `II` as "valid during any
-  sensor state"), so the `II` reply arrives whole between two scan blocks and the parser,
-  which matches replies by their echo, takes it out of the stream. (urg_node once polled
-  status during a stream and lost scans, urg_node#60: urg_c's blocking reader expected the
-  next scan and choked on the `II` reply; this parser has no such order.)
+* every `status_poll_s` while `MD` streams (`Hokuyo` only). SCIP 2.0 lets the host send
+  commands while another is being answered and answers each in turn, as a complete reply
+  with its own echo (C-42-03320B p10; hokuyolx documents `II` as "valid during any sensor
+  state"), so the `II` reply arrives whole between two scan blocks and the parser, which
+  matches replies by their echo, takes it out of the stream. (urg_node once polled status
+  during a stream and lost scans, urg_node#60: urg_c's blocking reader expected the next scan
+  and choked on the `II` reply; this parser has no such order.)
 
 A STAT outside Hokuyo's list ends streaming: the link goes to `LinkState.FAULT` with the text
 in its reason, scans after the verdict are dropped, the stream is stopped (`QT`) and the port
@@ -104,7 +102,6 @@ class HokuyoCounters:
     status_checks: int = 0  # II STAT lines judged (at start-up and while streaming)
     status_faults: int = 0  # ... of which reported a fault
     status_unknown: int = 0  # II checks that got no answer, an error status or no STAT line
-    status_asks_with_scans: int = 0  # II checks asked right after a scan, not by their timer
 
     def plus(self, stats: ParserStats) -> HokuyoCounters:
         return dataclasses.replace(
@@ -122,9 +119,7 @@ def _counters(base: HokuyoCounters, link: Link | None) -> HokuyoCounters:
                                timeouts=base.timeouts + link.timeouts,
                                status_checks=base.status_checks + link.status_checks,
                                status_faults=base.status_faults + link.status_faults,
-                               status_unknown=base.status_unknown + link.status_unknown,
-                               status_asks_with_scans=(base.status_asks_with_scans
-                                                       + link.status_asks_with_scans))
+                               status_unknown=base.status_unknown + link.status_unknown)
 
 
 class _NextScan:

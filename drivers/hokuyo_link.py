@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -108,7 +107,6 @@ class Link(asyncio.Protocol):
         self.status_checks = 0
         self.status_faults = 0
         self.status_unknown = 0
-        self.status_asks_with_scans = 0  # II asked in a scan's read callback, not by its timer
         self.status_problem = ""  # why the last II check proved nothing
         self.fault: str | None = None  # the faulted STAT text that ended this connection
         self._transport: asyncio.Transport | None = None
@@ -119,8 +117,6 @@ class Link(asyncio.Protocol):
         self._lost: asyncio.Future[str] = self._loop.create_future()
         self._closing = False
         self._stall_s = 0.0
-        self._scan_period_s = 0.0  # the stream's, once MD is sent
-        self._last_scan_s = -math.inf  # the loop's time at the latest scan's dispatch
         self._deadline = 0.0
         self._timer: asyncio.TimerHandle | None = None
         self._last_status = ""
@@ -130,7 +126,6 @@ class Link(asyncio.Protocol):
         self._status_timeout_s = 0.0
         self._status_asked = False  # an II is out and its answer not yet in
         self._status_timer: asyncio.TimerHandle | None = None
-        self._status_due_s = 0.0  # when the timer asks next (while no II is out)
 
     @classmethod
     async def open(cls, url: str, baudrate: int, on_scan: Callable[[Scan], None],
@@ -176,10 +171,8 @@ class Link(asyncio.Protocol):
         # The backlog is read: the consumer acts on the newest scan now, in this callback,
         # not a turn of the loop later. Not guarded: a consumer's bug reaches the loop's
         # exception handler (the daemon's brakes and exits), as it did from a later turn.
-        if self.scans != scans:
-            if self._on_scans_read is not None:
-                self._on_scans_read()
-            self._ask_status_with_scan()
+        if self.scans != scans and self._on_scans_read is not None:
+            self._on_scans_read()
 
     def _read_waiting(self) -> bytes:
         """What else has arrived, without waiting; b"" if nothing (or the port failed: the
@@ -208,8 +201,7 @@ class Link(asyncio.Protocol):
                 and converter is not None and converter.matches(event)):
             if self._lost.done():
                 return  # the link was given up (a fault, a stall): its scans are not to be used
-            self._last_scan_s = self._loop.time()
-            self._deadline = self._last_scan_s + self._stall_s
+            self._deadline = self._loop.time() + self._stall_s
             self._last_status = ""
             scan = converter.to_scan(event, host_time_s, self.next_seq)
             self.next_seq += 1
@@ -327,38 +319,11 @@ class Link(asyncio.Protocol):
         one) and judge it as `sensor_status` does: `on_checked(stat)` after each check (None:
         it proved nothing, `status_problem` says why); a faulted STAT gives the link up
         (`fail`) and ends the polling. Driven by a timer and the read callback, not a task:
-        two turns of the loop per check instead of four (a task's every await costs one).
-        While scans flow, the ask rides on the read callback of the scan that comes within
-        half a scan period before it is due (`_ask_status_with_scan`): one turn a check."""
+        two turns of the loop per check instead of four (a task's every await costs one)."""
         self._on_checked = on_checked
         self._status_period_s = period_s
         self._status_timeout_s = timeout_s
-        self._arm_status_ask()
-
-    def _arm_status_ask(self) -> None:
-        """The next ask's time: `period_s` from now, or while scans come, a quarter of a scan
-        period after the scan expected `period_s` after the latest one, so that scan asks
-        (`_ask_status_with_scan`) with room for its being early or late."""
-        now = self._loop.time()
-        period = self._scan_period_s
-        if now - self._last_scan_s < period:
-            self._status_due_s = self._last_scan_s + self._status_period_s + 0.25 * period
-        else:
-            self._status_due_s = now + self._status_period_s
-        self._status_timer = self._loop.call_at(self._status_due_s, self._ask_status)
-
-    def _ask_status_with_scan(self) -> None:
-        """Ask II now, after the scan's consumer has acted, when the timer would ask within
-        half a scan period anyway: the ask costs no wake-up of its own, and its answer comes
-        in between two scans instead of perhaps just as one does. The timer asks while no
-        scans come."""
-        timer = self._status_timer
-        if (timer is None or self._status_asked
-                or self._status_due_s - self._last_scan_s > 0.5 * self._scan_period_s):
-            return
-        timer.cancel()
-        self.status_asks_with_scans += 1
-        self._ask_status()
+        self._status_timer = self._loop.call_at(self._loop.time() + period_s, self._ask_status)
 
     def _ask_status(self) -> None:
         self._status_timer = None
@@ -401,7 +366,8 @@ class Link(asyncio.Protocol):
                 self._on_checked(stat)
             except Exception:  # a consumer bug must not stop the checks
                 _LOGGER.exception("on_checked callback failed")
-        self._arm_status_ask()
+        self._status_timer = self._loop.call_at(self._loop.time() + self._status_period_s,
+                                                self._ask_status)
 
     def fail(self, stat: str) -> None:
         """Give the link up because the sensor reports a fault (`stat`, II's STAT text)."""
@@ -442,8 +408,7 @@ class Link(asyncio.Protocol):
         # Ready before MD goes out: the first scan may arrive in the same read as the ack.
         self._converter = ScanConverter(params, start, end, settings.cluster,
                                         detection_range_m=settings.detection_range_m)
-        self._scan_period_s = params.scan_period_s * (settings.interval + 1)
-        self._stall_s = STALL_PERIODS * self._scan_period_s
+        self._stall_s = STALL_PERIODS * params.scan_period_s * (settings.interval + 1)
         try:
             await self._reply(request_stream(_STREAM_COMMAND, start, end, settings.cluster,
                                              interval=settings.interval), timeout_s)

@@ -594,30 +594,6 @@ def test_a_fault_reported_while_streaming_stops_the_stream_until_healthy(kind: s
     run(main())
 
 
-def test_status_checks_ride_on_the_scans_while_they_flow() -> None:
-    """II every 50 ms beside 40 Hz scans: the asks go out in the read callback of a scan
-    (no wake-up of their own, the answer between two scans), and no check comes later than
-    the timer would have asked it."""
-    async def main() -> None:
-        device = EmulatedHokuyo("UST-10LX")
-        rec = Recorder()
-        async with served(device, "pty") as port, \
-                supervised(port.url, rec, status_poll_s=0.05) as lidar:
-            await rec.scans_after(3)
-            before = lidar.counters
-            await eventually(lambda: lidar.counters.status_checks >= before.status_checks + 8,
-                             timeout_s=5.0)
-            after = lidar.counters
-            checks = after.status_checks - before.status_checks
-            with_scans = after.status_asks_with_scans - before.status_asks_with_scans
-            # A scan later than a quarter period past the ask's time leaves that one to the
-            # timer (this VM stalls by tens of ms); the next scan-locked ask follows it.
-            assert with_scans >= checks // 2, (with_scans, checks)
-            assert after.status_unknown == before.status_unknown
-            assert rec.last_state() is LinkState.STREAMING
-    run(main())
-
-
 def test_an_unanswered_status_check_does_not_stop_a_healthy_stream(
         caplog: pytest.LogCaptureFixture) -> None:
     async def main() -> None:
