@@ -34,6 +34,15 @@ warm-up with no response is skipped. A mistake would need a latency over K scan 
 emulator itself was late (a gap over the supervisor's 75 ms, this process starved of CPU) are
 counted apart from the skipped ones, with the emulator's late scans and worst gap.
 
+`--together` runs the contenders at once instead of in turn: each round, the floor, the daemon
+(and the peer) each get emulated devices and ptys of their own, served by this process, with
+their scans on one grid of its clock a half (or a third) of a period apart, so that no two
+send at once. Each round's figures then come from the same seconds of this VM, whose speed
+drifts by a factor of two between runs minutes apart (the floor's own median moved from 0.19
+to 0.44 ms between rounds on 2026-12-24); in turn, that drift lands on one contender's run and
+not the other's. What it changes: the contenders' processes live side by side, so each wakes
+12.5 ms (or 8.3) after the other, with the shared libraries' code a little less cold.
+
 Cost: the child's utime + stime from /proc/PID/stat over the measured window (CPU time per scan
 and share of one core), and VmHWM from /proc/PID/status (peak resident memory) at the end.
 
@@ -45,7 +54,8 @@ counts what it receives. Both need foxglove-sdk in the daemon's environment (the
 `watched` websockets here; both take effect once the daemon serves `[live_view]`.
 
     .venv/bin/python benchmarks/e2e_latency.py [--scans 1000] [--rounds 3] [--no-floor]
-        [--live-view [idle|watched]] [--cprofile FILE] [--py-spy FILE] [--dump FILE]
+        [--together] [--peer TREE] [--live-view [idle|watched]] [--cprofile FILE]
+        [--py-spy FILE] [--dump FILE]
 
 Prints the figures, then one JSON line: the daemon's pooled figures at the top level (the keys
 `run_all.py` reads), the floor's under "floor", the ratios under "ratios", each run under
@@ -61,6 +71,7 @@ import json
 import os
 import platform
 import re
+import shutil
 import signal
 import socket
 import sys
@@ -208,9 +219,9 @@ class Session:
     exits, and the next one's start-up stops it again). `sent_s[i]` is when scan i's last
     byte was written, over the whole session; scan i shows tag i % K."""
 
-    def __init__(self, workdir: Path, scans: int) -> None:
+    def __init__(self, workdir: Path, scans: int, phase_s: float | None = None) -> None:
         self.workdir = workdir
-        self.hokuyo = EmulatedHokuyo(MODEL, source=Tagged())
+        self.hokuyo = EmulatedHokuyo(MODEL, source=Tagged(), phase_s=phase_s)
         self.vesc = EmulatedVesc(history_len=20 * (scans + WARMUP_SCANS) + 1000)
         self.sent_s: list[float] = []
         self.lidar = PtyPort(self.hokuyo, link_dir=str(workdir), name="hokuyo",
@@ -256,7 +267,9 @@ class Session:
         tree = peer if kind == "peer" and peer is not None else REPO
         proc = await asyncio.create_subprocess_exec(
             sys.executable, *argv, stdin=asyncio.subprocess.DEVNULL, stdout=log, stderr=log,
-            env=dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(tree)), cwd=str(tree))
+            # The car lock in the session's folder: `--together` runs two daemons at once.
+            env=dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(tree),
+                     RACECAR_LOCK_DIR=str(workdir)), cwd=str(tree))
         spy = None
         if py_spy:  # profile the process (py-spy from the venv; the cost figures then include it)
             spy = await asyncio.create_subprocess_exec(
@@ -436,11 +449,49 @@ async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, peer: P
     return runs
 
 
+async def together(workdir: Path, rounds: int, scans: int, peer: Path | None,
+                   live_view: str | None) -> list[dict[str, object]]:
+    """`rounds` rounds of the floor, the daemon (and the peer) all running at once, each on
+    devices and ptys of its own, their scans on one grid of this process's clock a third or
+    half of a period apart: every figure of a round is measured over the same seconds, so
+    the host's drift between runs cannot tilt a ratio."""
+    kinds = ["floor", "daemon"] + (["peer"] if peer is not None else [])
+    period = MODELS[MODEL].scan_period_s
+    sessions = []
+    for i, kind in enumerate(kinds):
+        (workdir / kind).mkdir()
+        sessions.append(Session(workdir / kind, scans, phase_s=i * period / len(kinds)))
+    for session in sessions:
+        session.plug()
+    runs: list[dict[str, object]] = []
+    try:
+        with without_gc_pauses():
+            for n in range(rounds):
+                done = await asyncio.gather(*(
+                    session.measure(kind, scans, peer if kind == "peer" else None,
+                                    live_view=live_view if kind == "daemon" else None)
+                    for kind, session in zip(kinds, sessions)))
+                for r in done:
+                    r["round"] = n + 1
+                    print(f"  round {n + 1} {r['kind']:6s} p50 {r['p50_ms']:.3f} ms, "
+                          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, "
+                          f"{r['cpu_ms_per_scan']:.3f} ms CPU/scan ({r['core_share']:.1%}), "
+                          f"load {r['load_avg']:.2f} (together)", file=sys.stderr, flush=True)
+                runs.extend(done)
+    finally:
+        for session in sessions:
+            session.close()
+    return runs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=1000, help="measured scans per run (after warm-up)")
     parser.add_argument("--rounds", type=int, default=3, help="rounds of floor then daemon")
     parser.add_argument("--no-floor", action="store_true", help="the daemon's runs only")
+    parser.add_argument("--together", action="store_true",
+                        help="run the floor, the daemon (and the peer) at once, each on its own "
+                             "devices, scans interleaved, instead of in turn")
     parser.add_argument("--peer", type=Path, metavar="TREE",
                         help="also run the daemon of another source tree each round (a lever's "
                              "before and after, alternating in one session)")
@@ -457,16 +508,21 @@ def main() -> None:
         watch_live_view(args.watch_live_view)
         return
     workdir = Path(tempfile.mkdtemp(prefix="racecar-e2e-"))
-    runs = asyncio.run(alternate(workdir, args.rounds, args.scans, not args.no_floor,
-                                 args.peer, args.py_spy, args.dump, args.cprofile, args.live_view))
-    figures = report(runs, args.rounds, args.scans, MODEL, WARMUP_SCANS)
+    if args.together:
+        if args.no_floor or args.py_spy or args.dump or args.cprofile:
+            parser.error("--together runs the floor beside the daemon, without profilers or dump")
+        runs = asyncio.run(together(workdir, args.rounds, args.scans, args.peer, args.live_view))
+    else:
+        runs = asyncio.run(alternate(workdir, args.rounds, args.scans, not args.no_floor,
+                                     args.peer, args.py_spy, args.dump, args.cprofile,
+                                     args.live_view))
+    figures = report(runs, args.rounds, args.scans, MODEL, WARMUP_SCANS, args.together)
     if args.keep:
         print(f"  logs: {workdir}")
     else:
-        for p in workdir.iterdir():
-            p.unlink()
-        workdir.rmdir()
-    print(json.dumps({"benchmark": "e2e_latency", **figures, "cpus": os.cpu_count(),
+        shutil.rmtree(workdir)
+    print(json.dumps({"benchmark": "e2e_latency", **figures, "together": args.together,
+                      "cpus": os.cpu_count(),
                       "python": platform.python_version()}))
 
 

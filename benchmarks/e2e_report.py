@@ -59,15 +59,17 @@ ROWS = (("p50_ms", "median, ms", 3), ("p99_ms", "p99, ms", 3), ("p999_ms", "p99.
 
 
 def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
-           warmup_scans: int) -> dict[str, object]:
-    """Print the floor and the daemon side by side; return the JSON line's figures."""
+           warmup_scans: int, together: bool = False) -> dict[str, object]:
+    """Print the floor and the daemon side by side; return the JSON line's figures.
+    `together`: each round ran them at once (`e2e_latency.py --together`), not in turn."""
     daemon = summary([r for r in runs if r["kind"] == "daemon"])
     peer_runs = [r for r in runs if r["kind"] == "peer"]
     peer = summary(peer_runs) if peer_runs else None
     floor_runs = [r for r in runs if r["kind"] == "floor"]
     floor = summary(floor_runs) if floor_runs else None
+    order = "the floor and the daemon at once" if together else "the floor then the daemon"
     print(f"e2e, {model} 1081 steps at 40 Hz through ptys: {rounds} round(s) of "
-          f"{'the floor then the daemon' if floor else 'the daemon'}, {scans} scans each after "
+          f"{order if floor else 'the daemon'}, {scans} scans each after "
           f"{warmup_scans} warm-up; last scan byte -> first command byte, pooled over the rounds")
     ratios: dict[str, float] = {}
     if floor is not None:

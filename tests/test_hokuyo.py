@@ -221,6 +221,31 @@ def test_a_late_loop_makes_the_emulator_skip_rotations_and_count_them() -> None:
     run(main())
 
 
+def test_emulators_on_a_phase_grid_send_half_a_period_apart() -> None:
+    """Scenario: two emulated UST-10LX, their scans on the loop's grid at phases 0 and half a
+    period (as `benchmarks/e2e_latency.py --together` runs them), each streaming to its own
+    session. Outcome: every rotation of each is due on its own phase, so the two never send
+    at once, however the sessions' start-ups fell."""
+    async def main() -> None:
+        period = MODELS["UST-10LX"].scan_period_s
+        devices = [EmulatedHokuyo("UST-10LX", phase_s=0.0),
+                   EmulatedHokuyo("UST-10LX", phase_s=0.5 * period)]
+        async with served(devices[0], "pty") as a, served(devices[1], "pty") as b:
+            async with await HokuyoSession.open(a.url, answer_timeout_s=0.5) as first:
+                await asyncio.sleep(0.013)  # a start-up off the grid
+                async with await HokuyoSession.open(b.url, answer_timeout_s=0.5) as second:
+                    for _ in range(3):
+                        await first.next_scan()
+                        await second.next_scan()
+                    for device, phase in zip(devices, (0.0, 0.5 * period)):
+                        due = device.next_scan_due_s
+                        assert due is not None
+                        rotations = (due - phase) / period
+                        assert abs(rotations - round(rotations)) < 1e-6, (due, phase)
+
+    run(main())
+
+
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_urg04lx_is_switched_from_scip11(kind: str) -> None:
     async def main() -> None:

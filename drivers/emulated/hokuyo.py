@@ -27,6 +27,7 @@ whose self-test failed would. This module owns no port: moving bytes is
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
@@ -124,16 +125,19 @@ class EmulatedHokuyo(asyncio.Protocol):
         timer_start_ms: the 24-bit timer's value at the first connection (set it near 2**24
             to test the wrap).
         seed: seeds the random faults (dropped points, garbage bursts).
+        phase_s: None, or scans on a fixed grid of the loop's clock, at times phase_s modulo
+            the scan period (so two emulators half a period apart never send at once).
     """
 
     def __init__(self, model: str = "UST-10LX", *, source: RangeSource | None = None,
-                 timer_start_ms: int = 0, seed: int = 0) -> None:
+                 timer_start_ms: int = 0, seed: int = 0, phase_s: float | None = None) -> None:
         self.model = model
         self.params = MODELS[model]
         self.counters = EmulatorCounters()
         self.requests: list[str] = []  # every command line received, in order
         self._source = source or static_room(model)
         self._timer_start_ms = timer_start_ms % TIMER_MODULUS
+        self._phase_s = phase_s
         self._epoch_s: float | None = None
         self._rng = np.random.default_rng(seed)
         self._lines = LineBuffer()
@@ -255,6 +259,14 @@ class EmulatedHokuyo(asyncio.Protocol):
 
     def _now(self) -> float:
         return asyncio.get_running_loop().time()
+
+    @property
+    def next_scan_due_s(self) -> float | None:
+        """When the stream's next rotation is due on the loop's clock (None: no stream)."""
+        stream = self._stream
+        if stream is None:
+            return None
+        return stream.first_tick_s + stream.tick * self.params.scan_period_s
 
     def _timer_ms(self, at_s: float) -> int:
         assert self._epoch_s is not None
@@ -378,8 +390,12 @@ class EmulatedHokuyo(asyncio.Protocol):
         self._reply(req.line, "00")
         period = self.params.scan_period_s
         assert req.scans is not None
-        # The first scan goes out one rotation after the request, as the mirror comes round.
-        self._stream = _Stream(req, self._now() + period, req.scans or None)
+        # The first scan goes out one rotation after the request, as the mirror comes round
+        # (or the next time on the grid after that).
+        first = self._now() + period
+        if self._phase_s is not None:
+            first = self._phase_s + math.ceil((first - self._phase_s) / period) * period
+        self._stream = _Stream(req, first, req.scans or None)
         self._schedule()
 
     _HANDLERS: ClassVar[Mapping[str, Callable[[EmulatedHokuyo, Request], None]]] = {
