@@ -414,6 +414,9 @@ class DaemonConfig:
     stale_telemetry_speed_mps: float = param(1.0, lo=0.0, hi=10.0,
                                              doc="speed cap while the VESC's telemetry is stale")
     status_period_s: float = param(1.0, lo=0.1, hi=3600.0, doc="period of the status log line")
+    rehearse_lead_s: float = param(0.0, lo=0.0, hi=0.02,
+                                   doc="0: off; else the step is rehearsed on the last scan this "
+                                       "long before the next is due (racecar.rehearsal)")
 
 
 # Linux input event codes (linux/input-event-codes.h): the joystick's defaults.

@@ -57,6 +57,7 @@ from racecar.motor import MotorOutput
 from racecar.pipeline import Pipeline
 from racecar.live_view import LiveView
 from racecar.recorder import LogHandler, Recorder, RunChannels, monotonic_to_wall_s
+from racecar.rehearsal import Rehearsal
 from racecar.sdnotify import Notifier
 from racecar.supervisor import Health, Supervisor, Verdict
 
@@ -88,6 +89,7 @@ class Daemon:
         self._log_handlers: list[LogHandler] = []
         self._supervisor = Supervisor(config.daemon, _UNKNOWN_SCAN_PERIOD_S)
         self._pipeline = Pipeline(config)
+        self._rehearsal = _rehearsal(config)
         self._telemetry: Telemetry | None = None
         self._pending: Scan | None = None
         self._lidar: Hokuyo | None = None
@@ -146,6 +148,9 @@ class Daemon:
 
     async def _shutdown(self) -> None:
         self._notify.stopping()
+        if self._rehearsal is not None:
+            self._rehearsal.cancel()
+            _LOGGER.info("rehearsals: %d", self._rehearsal.rehearsals)
         if self._motor is not None:
             self._motor.centre("shutdown", time.monotonic())
         for task in self._tasks.values():
@@ -272,6 +277,9 @@ class Daemon:
         self._supervisor = Supervisor(new.daemon, self._supervisor_period(),
                                       "config reloaded: re-arming on healthy scans")
         self._pipeline = Pipeline(new)
+        if self._rehearsal is not None:
+            self._rehearsal.cancel()
+        self._rehearsal = _rehearsal(new)
         loop = asyncio.get_running_loop()
         if new.vesc != old.vesc or new.actuation != old.actuation:
             loop.create_task(self._restart("vesc", self._start_vesc))
@@ -382,6 +390,9 @@ class Daemon:
             for sink in self._sinks:
                 sink.command(command, pipeline.verdict, pipeline.wall, now,
                              desired=pipeline.desired, latency_s=latency_s)
+            if self._rehearsal is not None:
+                self._rehearsal.after_step(scan, self._telemetry,
+                                           scan.host_time_s + self._supervisor_period())
         self._status.scans += 1
         self._log_state()
         lead_s = self._config.vesc.telemetry_lead_s
@@ -527,6 +538,10 @@ class Daemon:
 
 
 _AUTONOMY = Decision(Mode.AUTONOMY)
+
+
+def _rehearsal(config: Config) -> Rehearsal | None:
+    return Rehearsal(config) if config.daemon.rehearse_lead_s > 0.0 else None
 
 
 class Director(Protocol):

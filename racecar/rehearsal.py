@@ -1,0 +1,71 @@
+"""The rehearsal: the control step run once more on the last scan just before the next is due.
+
+On a shared host the code of a step that runs once a scan period has gone cold by the next
+scan: on this project's VM a step took three to four times as long 25 ms after the one before
+as back to back (README, issue 18). With `[daemon] rehearse_lead_s` above 0 the daemon steps a
+pipeline of the rehearsal's own on the last scan that long before the next scan is due, and
+throws the command away, so that the step on the next scan finds the code warm.
+`benchmarks/e2e_latency.py --together` measured the median from a scan's last byte to its
+command's first at three quarters of the time without it, for about 0.2 ms more CPU a scan:
+off by default, because on a slow hour of that VM the extra CPU took the daemon over 5 % of
+a core.
+
+Owns only that pipeline. It has no motor and no link, shares no state with the pipeline that
+drives the car, and what it computes goes nowhere: the car does exactly what it would do
+without it. A rehearsal that raises ends the rehearsals (logged once), never the daemon.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+from drivers.types import Scan, Telemetry
+from racecar.config import Config
+from racecar.pipeline import Pipeline
+
+_LOGGER = logging.getLogger(__name__)
+
+
+class Rehearsal:
+    """`after_step` after each step on a scan; `rehearsals` counts the steps rehearsed."""
+
+    def __init__(self, config: Config) -> None:
+        self._config = config
+        self._lead_s = config.daemon.rehearse_lead_s
+        self._pipeline: Pipeline | None = None  # made at the first rehearsal
+        self._last: tuple[Scan, Telemetry | None] | None = None
+        self._timer: asyncio.TimerHandle | None = None
+        self._failed = False
+        self.rehearsals = 0
+
+    def after_step(self, scan: Scan, telemetry: Telemetry | None, next_scan_s: float) -> None:
+        """Rehearse `scan` `rehearse_lead_s` before `next_scan_s` (monotonic): the step on the
+        next scan re-arms it, so a scan early or late costs one rehearsal at most."""
+        self.cancel()
+        if self._failed:
+            return
+        self._last = (scan, telemetry)
+        delay_s = max(0.0, next_scan_s - self._lead_s - time.monotonic())
+        self._timer = asyncio.get_running_loop().call_later(delay_s, self._run)
+
+    def cancel(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _run(self) -> None:
+        self._timer = None
+        if self._last is None:
+            return
+        scan, telemetry = self._last
+        try:
+            if self._pipeline is None:
+                self._pipeline = Pipeline(self._config)
+            self._pipeline.step(scan, telemetry, time.monotonic())
+        except Exception:  # the car's own step on the same code is the one that must not fail
+            self._failed = True
+            _LOGGER.exception("rehearsal failed; no more rehearsals")
+            return
+        self.rehearsals += 1
