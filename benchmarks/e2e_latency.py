@@ -414,6 +414,15 @@ class Session:
         }
 
 
+def print_round(run: dict[str, object], round_: int, note: str = "") -> None:
+    """Number a run by its round, and print its line as it ends."""
+    run["round"] = round_
+    print(f"  round {round_} {run['kind']:6s} p50 {run['p50_ms']:.3f} ms, "
+          f"p99 {run['p99_ms']:.3f} ms, p99.9 {run['p999_ms']:.3f} ms, "
+          f"{run['cpu_ms_per_scan']:.3f} ms CPU/scan ({run['core_share']:.1%}), "
+          f"load {run['load_avg']:.2f}{note}", file=sys.stderr, flush=True)
+
+
 async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, peer: Path | None,
                     py_spy: str | None, dump: str | None, cprofile: str | None,
                     live_view: str | None) -> list[dict[str, object]]:
@@ -439,11 +448,7 @@ async def alternate(workdir: Path, rounds: int, scans: int, floor: bool, peer: P
                 if peer is not None:
                     runs.append(await session.measure("peer", scans, peer))
                 for r in runs[-(1 + floor + (peer is not None)):]:
-                    r["round"] = n + 1
-                    print(f"  round {n + 1} {r['kind']:6s} p50 {r['p50_ms']:.3f} ms, "
-                          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, "
-                          f"{r['cpu_ms_per_scan']:.3f} ms CPU/scan ({r['core_share']:.1%}), "
-                          f"load {r['load_avg']:.2f}", file=sys.stderr, flush=True)
+                    print_round(r, n + 1)
     finally:
         session.close()
     return runs
@@ -472,11 +477,7 @@ async def together(workdir: Path, rounds: int, scans: int, peer: Path | None,
                                     live_view=live_view if kind == "daemon" else None)
                     for kind, session in zip(kinds, sessions)))
                 for r in done:
-                    r["round"] = n + 1
-                    print(f"  round {n + 1} {r['kind']:6s} p50 {r['p50_ms']:.3f} ms, "
-                          f"p99 {r['p99_ms']:.3f} ms, p99.9 {r['p999_ms']:.3f} ms, "
-                          f"{r['cpu_ms_per_scan']:.3f} ms CPU/scan ({r['core_share']:.1%}), "
-                          f"load {r['load_avg']:.2f} (together)", file=sys.stderr, flush=True)
+                    print_round(r, n + 1, " (together)")
                 runs.extend(done)
     finally:
         for session in sessions:
