@@ -41,14 +41,17 @@ class Rehearsal:
         self.rehearsals = 0
 
     def after_step(self, scan: Scan, telemetry: Telemetry | None, next_scan_s: float) -> None:
-        """Rehearse `scan` `rehearse_lead_s` before `next_scan_s` (monotonic): the step on the
-        next scan re-arms it, so a scan early or late costs one rehearsal at most."""
+        """Rehearse `scan` `rehearse_lead_s` before `next_scan_s` (monotonic; at once if that is
+        past): the step on the next scan re-arms it, so a scan early or late costs one
+        rehearsal at most."""
         self.cancel()
         if self._failed:
             return
         self._last = (scan, telemetry)
-        delay_s = max(0.0, next_scan_s - self._lead_s - time.monotonic())
-        self._timer = asyncio.get_running_loop().call_later(delay_s, self._run)
+        # On the loop's clock, which is time.monotonic(): at the very time a poll set for the
+        # same lead (`[vesc] telemetry_lead_s`, `VescLink.poll_at`) is due, so both share a
+        # wake-up.
+        self._timer = asyncio.get_running_loop().call_at(next_scan_s - self._lead_s, self._run)
 
     def cancel(self) -> None:
         if self._timer is not None:
