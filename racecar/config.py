@@ -166,7 +166,7 @@ class VescConfig:
                                      doc="how often GET_VALUES is polled")
     telemetry_timeout_s: float = param(0.1, lo=0.01, hi=10.0,
                                        doc="telemetry older than this is stale")
-    telemetry_lead_s: float = param(0.005, lo=0.0, hi=0.02,
+    telemetry_lead_s: float = param(0.003, lo=0.0, hi=0.02,
                                     doc="while scans flow, GET_VALUES is asked this long before "
                                         "each expected scan instead of on the rate's beat; 0: "
                                         "on the beat")
@@ -414,7 +414,7 @@ class DaemonConfig:
     stale_telemetry_speed_mps: float = param(1.0, lo=0.0, hi=10.0,
                                              doc="speed cap while the VESC's telemetry is stale")
     status_period_s: float = param(1.0, lo=0.1, hi=3600.0, doc="period of the status log line")
-    rehearse_lead_s: float = param(0.0, lo=0.0, hi=0.02,
+    rehearse_lead_s: float = param(0.003, lo=0.0, hi=0.02,
                                    doc="0: off; else the step is rehearsed on the last scan this "
                                        "long before the next is due (racecar.rehearsal)")
 

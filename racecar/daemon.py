@@ -392,7 +392,8 @@ class Daemon:
                              desired=pipeline.desired, latency_s=latency_s)
             if self._rehearsal is not None:
                 self._rehearsal.after_step(scan, self._telemetry,
-                                           scan.host_time_s + self._supervisor_period())
+                                           scan.host_time_s + self._supervisor_period(),
+                                           self._supervisor.speed_limit_mps(), hand.command)
         self._status.scans += 1
         self._log_state()
         lead_s = self._config.vesc.telemetry_lead_s
