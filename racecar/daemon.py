@@ -379,28 +379,29 @@ class Daemon:
             self._pipeline = Pipeline(self._config)  # start clean: no integral from before
         self._hand = hand
         held = _why_held(verdict, hand)
+        next_scan_s = scan.host_time_s + self._supervisor_period()
         if held is not None:
             self._stop_motor(held, now)
         elif not problem:
             pipeline = self._pipeline
-            command = self._motor.drive(pipeline, scan, self._telemetry, now,
-                                        self._supervisor.speed_limit_mps(), desired=hand.command)
+            speed_limit_mps = self._supervisor.speed_limit_mps()
+            command = self._motor.drive(pipeline, scan, self._telemetry, now, speed_limit_mps,
+                                        desired=hand.command)
             latency_s = time.monotonic() - scan.host_time_s
             self._status.latencies_s.append(latency_s)
             for sink in self._sinks:
                 sink.command(command, pipeline.verdict, pipeline.wall, now,
                              desired=pipeline.desired, latency_s=latency_s)
             if self._rehearsal is not None:
-                self._rehearsal.after_step(scan, self._telemetry,
-                                           scan.host_time_s + self._supervisor_period(),
-                                           self._supervisor.speed_limit_mps(), hand.command)
+                self._rehearsal.after_step(scan, self._telemetry, next_scan_s, speed_limit_mps,
+                                           hand.command)
         self._status.scans += 1
         self._log_state()
         lead_s = self._config.vesc.telemetry_lead_s
         if lead_s > 0.0 and self._vesc is not None:
             # The next GET_VALUES just before the next scan (VescLink.poll_at): its reply is
             # handled before that scan comes, and is then about lead_s old.
-            self._vesc.poll_at(scan.host_time_s + self._supervisor_period() - lead_s)
+            self._vesc.poll_at(next_scan_s - lead_s)
         # The write moved the keep-alive on and the healthy scan the stale time: move the one
         # deadline timer with them, so the tick sleeps while scans flow instead of waking
         # every keep-alive period to find nothing due. Not with a joystick: there the tick's

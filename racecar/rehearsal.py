@@ -36,7 +36,6 @@ class Rehearsal:
         self._config = config
         self._lead_s = config.daemon.rehearse_lead_s
         self._pipeline: Pipeline | None = None  # made at the first rehearsal
-        self._last: tuple[Scan, Telemetry | None, float | None, DriveCommand | None] | None = None
         self._timer: asyncio.TimerHandle | None = None
         self._failed = False
         self.rehearsals = 0
@@ -51,22 +50,20 @@ class Rehearsal:
         self.cancel()
         if self._failed:
             return
-        self._last = (scan, telemetry, speed_limit_mps, desired)
         # On the loop's clock, which is time.monotonic(): at the very time a poll set for the
         # same lead (`[vesc] telemetry_lead_s`, `VescLink.poll_at`) is due, so both share a
         # wake-up.
-        self._timer = asyncio.get_running_loop().call_at(next_scan_s - self._lead_s, self._run)
+        self._timer = asyncio.get_running_loop().call_at(
+            next_scan_s - self._lead_s, self._run, scan, telemetry, speed_limit_mps, desired)
 
     def cancel(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
 
-    def _run(self) -> None:
+    def _run(self, scan: Scan, telemetry: Telemetry | None, speed_limit_mps: float | None,
+             desired: DriveCommand | None) -> None:
         self._timer = None
-        if self._last is None:
-            return
-        scan, telemetry, speed_limit_mps, desired = self._last
         try:
             if self._pipeline is None:
                 self._pipeline = Pipeline(self._config)
