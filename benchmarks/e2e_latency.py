@@ -5,8 +5,11 @@ A B A B for `--rounds` rounds: the floor (`benchmarks/floor.py`: blocking reads,
 checked and the ranges decoded by our SCIP parser, a duty and a servo frame written; no
 control, no asyncio) and the daemon. Every figure is printed for both, with the ratio
 daemon/floor, pooled over the rounds and per round: on this shared VM an absolute tail is not a
-stable figure, a ratio measured side by side is. The floor's servo position is a function of
-the range straight to the left, so its commands are matched to scans as the daemon's are.
+stable figure, a ratio measured side by side is steadier. Beside the ratios, the daemon's
+median and p99 less the floor's: the floor's time moves with the host's state far more than
+the daemon's extra does (README, issue 18), so the difference says more of the daemon. The
+floor's servo position is a function of the range straight to the left, so its commands are
+matched to scans as the daemon's are.
 
 The real daemon (`racecar run`, a subprocess) drives the emulated Hokuyo (UST-10LX, 1081 steps,
 MD at 40 Hz) and the emulated VESC, each behind a pseudo-terminal, exactly as on the bench
@@ -58,9 +61,9 @@ counts what it receives. Both need foxglove-sdk in the daemon's environment (the
         [--py-spy FILE] [--dump FILE]
 
 Prints the figures, then one JSON line: the daemon's pooled figures at the top level (the keys
-`run_all.py` reads), the floor's under "floor", the ratios under "ratios", each run under
-"rounds". The profilers, the dump and the live view apply to the daemon's runs (FILE.N for
-round N when there are several). A script, not a test.
+`run_all.py` reads), the floor's under "floor", the ratios under "ratios", the differences
+under "excess_ms", each run under "rounds". The profilers, the dump and the live view apply to
+the daemon's runs (FILE.N for round N when there are several). A script, not a test.
 """
 
 from __future__ import annotations

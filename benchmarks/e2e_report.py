@@ -72,6 +72,7 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
           f"{order if floor else 'the daemon'}, {scans} scans each after "
           f"{warmup_scans} warm-up; last scan byte -> first command byte, pooled over the rounds")
     ratios: dict[str, float] = {}
+    excess: dict[str, object] | None = None
     if floor is not None:
         print(f"  {'':22s} {'floor':>10s} {'daemon':>10s} {'daemon/floor':>13s}")
         for key, name, digits in ROWS:
@@ -84,12 +85,21 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
         for key in ("skipped", "keepalives"):
             print(f"  {key:22s} {floor[key]:10d} {daemon[key]:10d}")
         # Each round's pair ran minutes apart at most: its ratio is the least noisy figure.
+        pairs = list(zip(floor_runs, [r for r in runs if r["kind"] == "daemon"]))
         for key in ("p50_ms", "p99_ms"):
-            pairs = [float(d[key]) / float(f[key])  # type: ignore[arg-type]
-                     for f, d in zip(floor_runs, [r for r in runs if r["kind"] == "daemon"])]
-            ratios[f"{key}_per_round"] = pairs  # type: ignore[assignment]
+            per_round = [float(d[key]) / float(f[key]) for f, d in pairs]  # type: ignore[arg-type]
+            ratios[f"{key}_per_round"] = per_round  # type: ignore[assignment]
             print(f"  daemon/floor {key[:-3]} per round: "
-                  + ", ".join(f"{x:.2f}x" for x in pairs))
+                  + ", ".join(f"{x:.2f}x" for x in per_round))
+        # The time the daemon takes beyond the floor's: measured 2026-12-24 at 0.10 to 0.12 ms
+        # whether the floor took 0.075 or 0.34 ms, so it says more of the daemon than a ratio.
+        excess = {}
+        for key in ("p50_ms", "p99_ms"):
+            total = float(daemon[key]) - float(floor[key])  # type: ignore[arg-type]
+            per_round = [float(d[key]) - float(f[key]) for f, d in pairs]  # type: ignore[arg-type]
+            excess[key], excess[f"{key}_per_round"] = total, per_round
+            print(f"  daemon - floor {key[:-3]}, ms: {total:.3f} (per round "
+                  + ", ".join(f"{x:.3f}" for x in per_round) + ")")
         if peer is not None:
             print("  the peer tree's daemon, and its ratio to the floor: " + ", ".join(
                 f"{name} {float(peer[key]):.3f} ({float(peer[key]) / float(floor[key]):.2f}x)"  # type: ignore[arg-type]
@@ -127,7 +137,7 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
         print(f"  live view {daemon['live_view']}: the client received "
               f"{daemon['live_view_messages']} messages, {daemon['live_view_bytes']} bytes")
     return {**rounded(daemon), "floor": rounded(floor) if floor else None,
-            "peer": rounded(peer) if peer else None, "ratios": ratios,
+            "peer": rounded(peer) if peer else None, "ratios": ratios, "excess_ms": excess,
             "rounds": [rounded({k: r[k] for k in ("round", "kind", "p50_ms", "p99_ms", "p999_ms",
                                                    "cpu_ms_per_scan", "core_share", "load_avg")})
                        for r in runs]}
