@@ -84,22 +84,21 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
         print(f"  {'share of one core':22s} {f:10.2%} {d:10.2%} {d / f:12.2f}x")
         for key in ("skipped", "keepalives"):
             print(f"  {key:22s} {floor[key]:10d} {daemon[key]:10d}")
-        # Each round's pair ran minutes apart at most: its ratio is the least noisy figure.
-        pairs = list(zip(floor_runs, [r for r in runs if r["kind"] == "daemon"]))
-        for key in ("p50_ms", "p99_ms"):
-            per_round = [float(d[key]) / float(f[key]) for f, d in pairs]  # type: ignore[arg-type]
-            ratios[f"{key}_per_round"] = per_round  # type: ignore[assignment]
-            print(f"  daemon/floor {key[:-3]} per round: "
-                  + ", ".join(f"{x:.2f}x" for x in per_round))
-        # The time the daemon takes beyond the floor's: measured 2026-12-24 at 0.10 to 0.12 ms
+        # Each round's pair ran minutes apart at most: its figures are the least noisy. The
+        # time the daemon takes beyond the floor's was measured 2026-12-24 at 0.10 to 0.12 ms
         # whether the floor took 0.075 or 0.34 ms, so it says more of the daemon than a ratio.
+        daemon_runs = [r for r in runs if r["kind"] == "daemon"]
         excess = {}
         for key in ("p50_ms", "p99_ms"):
+            per_round = [(float(f[key]), float(d[key]))  # type: ignore[arg-type]
+                         for f, d in zip(floor_runs, daemon_runs)]
             total = float(daemon[key]) - float(floor[key])  # type: ignore[arg-type]
-            per_round = [float(d[key]) - float(f[key]) for f, d in pairs]  # type: ignore[arg-type]
-            excess[key], excess[f"{key}_per_round"] = total, per_round
+            ratios[f"{key}_per_round"] = [d / f for f, d in per_round]  # type: ignore[assignment]
+            excess[key], excess[f"{key}_per_round"] = total, [d - f for f, d in per_round]
+            print(f"  daemon/floor {key[:-3]} per round: "
+                  + ", ".join(f"{d / f:.2f}x" for f, d in per_round))
             print(f"  daemon - floor {key[:-3]}, ms: {total:.3f} (per round "
-                  + ", ".join(f"{x:.3f}" for x in per_round) + ")")
+                  + ", ".join(f"{d - f:.3f}" for f, d in per_round) + ")")
         if peer is not None:
             print("  the peer tree's daemon, and its ratio to the floor: " + ", ".join(
                 f"{name} {float(peer[key]):.3f} ({float(peer[key]) / float(floor[key]):.2f}x)"  # type: ignore[arg-type]
