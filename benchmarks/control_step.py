@@ -37,7 +37,7 @@ import numpy as np
 
 from drivers.types import Scan, Telemetry, beams_where
 from racecar.config import parse_config
-from racecar.pipeline import Pipeline
+from racecar.control.pipeline import Pipeline
 
 BEAMS = 1081
 SCAN_PERIOD_S = 0.025

@@ -1,9 +1,9 @@
 """Randomized safety sweep in the lock-step simulator, as the README's figures were taken:
 `--count` obstacle and wall-following runs, then `--open` open-space ones numbered after them.
 
-The sweep itself is the package's (`racecar sweep`, `racecar.sweep`): the families and how they
-are drawn are `racecar.sweep_families`, the judge (preventable collisions, false stops) is
-`racecar.sweep_judge`. This script keeps the flags the README's runs used and prints the
+The sweep itself is the package's (`racecar sweep`, `racecar.sweep.runner`): the families and how they
+are drawn are `racecar.sweep.families`, the judge (preventable collisions, false stops) is
+`racecar.sweep.judge`. This script keeps the flags the README's runs used and prints the
 table per kind and speed band, each family's counts, the bound, and one JSON line last.
 
     .venv/bin/python benchmarks/safety_sweep.py --count 2000 --open 600 --workers 2
@@ -23,14 +23,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from racecar.sweep import Progress, config_table, format_summary, format_table  # noqa: E402
-from racecar.sweep import iter_outcomes  # noqa: E402
-from racecar.sweep_judge import Outcome  # noqa: E402
-from racecar.sweep import run_cases, summarize  # noqa: E402,F401 (the tests' pieces)
-from racecar.sweep_cli import load_sweep_config  # noqa: E402
-from racecar.sweep_families import OPEN_KINDS, make_cases, make_open_cases  # noqa: E402,F401
-from racecar.sweep_judge import least_stopping_m  # noqa: E402,F401
 from racecar.sim.vehicle import VehicleParams  # noqa: E402,F401
+from racecar.sweep.cli import load_sweep_config  # noqa: E402
+from racecar.sweep.families import OPEN_KINDS, make_cases, make_open_cases  # noqa: E402,F401
+from racecar.sweep.judge import Outcome, least_stopping_m  # noqa: E402,F401
+from racecar.sweep.runner import Progress, config_table, iter_outcomes  # noqa: E402
+from racecar.sweep.runner import run_cases  # noqa: E402,F401 (the tests' pieces)
+from racecar.sweep.summary import format_summary, format_table, summarize  # noqa: E402,F401
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from racecar.pipeline import Pipeline
+from racecar.control.pipeline import Pipeline
 from racecar.sim import runner
 from racecar.sim.grid_map import load_map, save_map
 from racecar.sim.scenario import parse_scenario

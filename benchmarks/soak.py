@@ -49,6 +49,7 @@ sys.path.insert(0, str(REPO / "tests"))  # tests/bench.py: the range sources
 sys.path.insert(0, str(REPO))
 
 from bench import walls  # noqa: E402
+
 from drivers.emulated.hokuyo import EmulatedHokuyo  # noqa: E402
 from drivers.emulated.ports import PtyPort  # noqa: E402
 from drivers.emulated.vesc import EmulatedVesc  # noqa: E402

@@ -27,8 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from racecar.actuation import steering_range_rad  # noqa: E402
 from racecar.config import load_config  # noqa: E402
+from racecar.control.actuation import steering_range_rad  # noqa: E402
 from racecar.sim import plots  # noqa: E402
 from racecar.sim.runner import run_scenario  # noqa: E402
 from racecar.sim.scenario import builtin_scenario  # noqa: E402

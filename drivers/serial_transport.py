@@ -12,7 +12,7 @@ raised. A healthy port never comes near it: its kernel buffer holds seconds of t
 traffic. The same write is also the cheaper one: a poll() here used to ask the kernel first,
 then pyserial wrote; one os.write is all a frame needs. A write that fails otherwise (EIO: the
 device went away before its hang-up was read) is handed to the transport, whose own write fails
-the same way and reports it as a lost port (`racecar.daemon`). A pyserial write timeout would
+the same way and reports it as a lost port (`racecar.car.daemon`). A pyserial write timeout would
 not do: pyserial checks it after a write that succeeded too, so a stall of this VM longer than
 the timeout fails a good write.
 

@@ -52,7 +52,13 @@ from typing import Self
 from serial_asyncio_fast import create_serial_connection
 
 from drivers import serial_transport
-from drivers.errors import DeviceError, DeviceInitError, DeviceLostError, DeviceTimeoutError, FramingError
+from drivers.errors import (
+    DeviceError,
+    DeviceInitError,
+    DeviceLostError,
+    DeviceTimeoutError,
+    FramingError,
+)
 from drivers.types import Telemetry
 from drivers.vesc import (
     FIRST_MODERN_FIRMWARE,

@@ -21,8 +21,13 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from racecar import calibrate_cli, check, daemon, report, sweep_cli, tune
+from racecar.calibrate import cli as calibrate_cli
+from racecar.car import check
+from racecar.car import cli as run_cli
+from racecar.report import cli as report_cli
 from racecar.sim import cli as sim_cli
+from racecar.sweep import cli as sweep_cli
+from racecar.tune import cli as tune_cli
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -30,8 +35,9 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (repeat for more)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module in (("check", check), ("run", daemon), ("sim", sim_cli), ("report", report),
-                         ("calibrate", calibrate_cli), ("sweep", sweep_cli), ("tune", tune)):
+    for name, module in (("check", check), ("run", run_cli), ("sim", sim_cli),
+                         ("report", report_cli), ("calibrate", calibrate_cli),
+                         ("sweep", sweep_cli), ("tune", tune_cli)):
         doc = (module.__doc__ or "").strip().splitlines()[0]
         p = sub.add_parser(name, help=doc, description=module.__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)

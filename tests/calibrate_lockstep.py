@@ -1,6 +1,6 @@
 """The calibration procedure against the lock-step simulator: no daemon, no real time.
 
-`calibrate_lockstep(scenario, base)` steps `racecar.calibrate.Calibration` on every simulated
+`calibrate_lockstep(scenario, base)` steps `racecar.calibrate.procedure.Calibration` on every simulated
 scan, passes its drive requests through the daemon's own `Pipeline` (and so the gate, on
 `drive_config` as the daemon is) and its
 brakes as the daemon's stop, and gives the true car the result (`wheel_command`), as
@@ -14,9 +14,9 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from racecar.calibrate import PHASES, Calibration, drive_config
-from racecar.command import DriveCommand
-from racecar.pipeline import Pipeline
+from racecar.calibrate.procedure import PHASES, Calibration, drive_config
+from racecar.control.command import DriveCommand
+from racecar.control.pipeline import Pipeline
 from racecar.sim.runner import Simulation
 from racecar.sim.scenario import Scenario
 from racecar.sim.vehicle import wheel_command

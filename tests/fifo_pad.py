@@ -2,8 +2,8 @@
 
 There is no /dev/uinput here to make a real input device, so the test writes the same 24-byte
 records a /dev/input/event* node delivers into a named pipe, and the daemon subprocess reads
-them through `FifoPad`, which has evdev's shape (`racecar.joystick.InputSource`). `install()`
-puts it in place of `racecar.joystick.open_evdev`. Closing the test's end of the pipe is an
+them through `FifoPad`, which has evdev's shape (`racecar.car.joystick.InputSource`). `install()`
+puts it in place of `racecar.car.joystick.open_evdev`. Closing the test's end of the pipe is an
 unplug: the daemon's next read fails as a real unplugged device's does (ENODEV).
 """
 
@@ -16,7 +16,7 @@ import struct
 from collections.abc import AsyncIterator
 from typing import NamedTuple
 
-from racecar.joystick import EV_ABS, EV_KEY
+from racecar.car.joystick import EV_ABS, EV_KEY
 
 RECORD = struct.Struct("qqHHi")  # struct input_event on 64-bit Linux: timeval, type, code, value
 AXIS_MIN, AXIS_MAX = 0, 255  # a Logitech F710's stick range
@@ -91,9 +91,9 @@ class FifoPad:
 
 def install() -> None:
     """Make the daemon open `[joystick] device` as a FifoPad."""
-    import racecar.joystick
+    import racecar.car.joystick
 
-    racecar.joystick.open_evdev = FifoPad  # type: ignore[assignment]
+    racecar.car.joystick.open_evdev = FifoPad  # type: ignore[assignment]
 
 
 # What the daemon subprocess runs (tests.bench.Bench's `launcher`): `racecar run`, FIFO joystick.

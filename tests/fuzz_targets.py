@@ -33,20 +33,28 @@ if __name__ == "__main__":  # instrument the codecs for coverage feedback before
 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     with atheris.instrument_imports(include=["drivers"]):
-        import drivers.scip
-        import drivers.scip_encode
-        import drivers.vesc
-        import drivers.vesc_messages
+        pass
 
 import numpy as np
 
 from drivers.errors import DriverError, ProtocolError
-from drivers.scip import (NEED_DATA, BadReply, InfoReply, Reply, ScanBlock, ScipParser)
-from drivers.scip_encode import (encode_info_reply, encode_legacy_reply, encode_reply,
-                                 encode_scan)
-from drivers.vesc import (DEFAULT_MAX_PAYLOAD, Firmware, FrameDecoder, FwVersion, GetValuesRequest,
-                          SetCurrentBrake, SetDuty, SetRpm, SetServoPos, Values, encode,
-                          parse_command, parse_reply)
+from drivers.scip import NEED_DATA, BadReply, InfoReply, Reply, ScanBlock, ScipParser
+from drivers.scip_encode import encode_info_reply, encode_legacy_reply, encode_reply, encode_scan
+from drivers.vesc import (
+    DEFAULT_MAX_PAYLOAD,
+    Firmware,
+    FrameDecoder,
+    FwVersion,
+    GetValuesRequest,
+    SetCurrentBrake,
+    SetDuty,
+    SetRpm,
+    SetServoPos,
+    Values,
+    encode,
+    parse_command,
+    parse_reply,
+)
 
 SCIP_CAP = 512  # small, so a fuzzer reaches the overflow paths with short inputs
 VESC_FRAME_MAX = DEFAULT_MAX_PAYLOAD + 6  # the long frame's overhead around the payload

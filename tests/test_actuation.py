@@ -7,10 +7,16 @@ import math
 import pytest
 
 from drivers.types import Telemetry
-from racecar.actuation import (Actuator, MotorMode, Setpoint, measured_speed_mps, servo_position,
-                               steering_range_rad)
-from racecar.command import STOP, DriveCommand
 from racecar.config import parse_config
+from racecar.control.actuation import (
+    Actuator,
+    MotorMode,
+    Setpoint,
+    measured_speed_mps,
+    servo_position,
+    steering_range_rad,
+)
+from racecar.control.command import STOP, DriveCommand
 
 
 def actuator(**actuation) -> Actuator:

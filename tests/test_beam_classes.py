@@ -115,7 +115,7 @@ def test_the_emulators_wire_codes_decode_to_their_class(model: str) -> None:
 
 
 def test_racecar_checks_scan_summary_counts_each_class() -> None:
-    from racecar.check import _describe_scan
+    from racecar.car.check import _describe_scan
 
     wire = WIRE_CODES["UST-10LX"]
     values = np.array([1000, 2000, wire[N], wire[N], wire[N], wire[T], wire[E], wire[E]])

@@ -20,12 +20,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from calibrate_lockstep import calibrate_lockstep
+
 from drivers.port_lock import LOCK_DIR_ENV
 from racecar.cli import main
 from racecar.config import to_toml
-from racecar.config_edit import edited_text
+from racecar.config.edit import edited_text
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import merge_tables, parse_scenario
 from racecar.sim.suite import suite_jobs
@@ -280,7 +280,7 @@ def test_ctrl_c_ends_it_braked_with_what_was_measured(tmp_path: Path) -> None:
     assert code == 1 and braked, log
     assert "stopping: signal SIGINT" in log, log
     # The stop's brake is the last decision: a scan pending when the signal came never
-    # reaches the procedure (racecar.daemon), so the calibration ends as interrupted.
+    # reaches the procedure (racecar.car.daemon), so the calibration ends as interrupted.
     assert "calibration: interrupted" in log, log
     assert log.rstrip().endswith("key  before  measured  uncertainty  samples"), log
 
@@ -296,10 +296,11 @@ def test_on_the_bench_it_drives_only_while_the_dead_man_is_held(tmp_path: Path) 
     import asyncio
 
     from bench import Bench, walls
-    from drivers.vesc import SetCurrentBrake
     from fifo_pad import LAUNCHER
-    from racecar.config import BTN_TR
     from test_daemon_joystick import Pad, _config
+
+    from drivers.vesc import SetCurrentBrake
+    from racecar.config import BTN_TR
 
     launcher = LAUNCHER.replace('main(["run"', 'main(["calibrate"')
     assert launcher != LAUNCHER

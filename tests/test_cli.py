@@ -6,8 +6,9 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-COMMANDS = ("racecar/check.py", "racecar/daemon.py", "racecar/sim/cli.py", "racecar/report.py",
-            "racecar/calibrate_cli.py")
+COMMANDS = ("racecar/car/check.py", "racecar/car/cli.py", "racecar/sim/cli.py",
+            "racecar/report/cli.py", "racecar/calibrate/cli.py", "racecar/sweep/cli.py",
+            "racecar/tune/cli.py")
 
 
 def _imported(path: Path) -> set[str]:
@@ -28,4 +29,4 @@ def test_the_command_modules_never_import_the_entry_point() -> None:
     default config path come from racecar.errors and racecar.config."""
     for command in COMMANDS:
         assert "racecar.cli" not in _imported(REPO / command), command
-    assert {"racecar.check", "racecar.daemon", "racecar.report"} <= _imported(REPO / "racecar/cli.py")
+    assert {"racecar.car.check", "racecar.car.cli", "racecar.report.cli"} <= _imported(REPO / "racecar/cli.py")

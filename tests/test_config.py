@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from racecar.config import Config, ConfigError, KeySpec, load_config, parse_config, schema
-from racecar.presets import TABLE, Preset, preset_values
+from racecar.config.presets import TABLE, Preset, preset_values
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = list(schema(Config))
@@ -182,3 +182,45 @@ def test_no_key_is_nan_or_infinite():
         if spec.type is float:
             with pytest.raises(ConfigError, match=re.escape(spec.key)):
                 parse_config({"preset": "custom", **nest(spec.key, math.nan)})
+
+
+# --- a key a release removed ------------------------------------------------------------------
+
+
+@pytest.fixture
+def fresh_warnings(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each test sees the removed keys' warnings as a new process would (one per key)."""
+    import racecar.config.loading
+
+    monkeypatch.setattr(racecar.config.loading, "_warned", set())
+
+
+def test_a_removed_key_is_dropped_with_one_warning_naming_it(fresh_warnings, caplog) -> None:
+    """Scenario: a config written for 0.1, with `[daemon] rehearse_lead_s` (the rehearsal, removed
+    in 0.2.0), loaded twice (a start and a reload). Outcome: the same config as without the key,
+    and one warning that names it as removed and ignored."""
+    old = {"preset": "best", "daemon": {"rehearse_lead_s": 0.003, "status_period_s": 2.0}}
+    with caplog.at_level("WARNING", logger="racecar.config"):
+        first, again = parse_config(old), parse_config(old)
+    assert first == again == parse_config({"preset": "best", "daemon": {"status_period_s": 2.0}})
+    assert first.daemon.status_period_s == 2.0  # the section's other keys still count
+    warnings = [r.getMessage() for r in caplog.records]
+    assert len(warnings) == 1
+    assert "daemon.rehearse_lead_s is removed and ignored" in warnings[0]
+
+
+def test_a_removed_key_is_not_checked_and_an_unknown_one_still_fails(fresh_warnings) -> None:
+    """Scenario: the removed key with a value it never accepted, beside a misspelt key.
+    Outcome: the removed key is still only dropped; the misspelt one is an error naming it."""
+    assert parse_config({"daemon": {"rehearse_lead_s": "soon"}}) == parse_config({})
+    with pytest.raises(ConfigError, match="daemon.rehearse_lead: unknown key"):
+        parse_config({"daemon": {"rehearse_lead": 0.003}})
+
+
+def test_the_shipped_config_has_no_removed_key() -> None:
+    shipped = tomllib.loads((ROOT / "config.toml").read_text())
+    from racecar.config import REMOVED_KEYS
+
+    for dotted in REMOVED_KEYS:
+        section, key = dotted.split(".")
+        assert key not in shipped.get(section, {}), dotted

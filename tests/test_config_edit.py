@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from racecar.config import load_config
-from racecar.config_edit import set_values
+from racecar.config.edit import set_values
 from racecar.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -68,7 +68,7 @@ def test_a_full_disk_leaves_the_file_untouched(tmp_path: Path) -> None:
     code = ("import resource, signal, sys\n"
             "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
             "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))\n"
-            "from racecar.config_edit import set_values\n"
+            "from racecar.config.edit import set_values\n"
             "try:\n"
             "    set_values(sys.argv[1], {'safety.brake_decel_mps2': 4.29})\n"
             "except OSError as err:\n"

@@ -15,9 +15,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bench import (
+    ARMED_BY_SIGUSR1,
+    Bench,
+    Switchable,
+    is_forward,
+    launcher,
+    servo_to_steering,
+    walls,
+)
 
-from bench import (ARMED_BY_SIGUSR1, Bench, Switchable, is_forward, launcher,
-                   servo_to_steering, walls)
 from drivers.vesc import SetCurrentBrake, SetServoPos
 
 REPO = Path(__file__).resolve().parent.parent
@@ -348,7 +355,7 @@ def test_sigterm_brakes_centres_and_exits_0(tmp_path: Path) -> None:
 
 
 STOP_WITH_A_SCAN_PENDING = launcher(ARMED_BY_SIGUSR1 + """
-from racecar.daemon import Daemon
+from racecar.car.daemon import Daemon
 _on_scan = Daemon._on_scan
 def on_scan(self, scan):
     global _armed
@@ -408,7 +415,7 @@ def test_bad_config_exits_2_naming_the_key(tmp_path: Path) -> None:
 
 def test_only_the_motor_module_writes_to_the_vesc() -> None:
     """Structure: the VESC's command classes and its write method are reachable from one module
-    only, `racecar/motor.py`, whose only forward-motion write is the gate's output."""
+    only, `racecar/car/motor.py`, whose only forward-motion write is the gate's output."""
     writers = {"SetDuty", "SetRpm", "SetCurrent", "SetCurrentBrake", "SetServoPos", "Alive"}
     offenders = []
     for path in sorted((REPO / "racecar").rglob("*.py")):
@@ -420,18 +427,19 @@ def test_only_the_motor_module_writes_to_the_vesc() -> None:
                 names = {a.name for a in node.names} & (writers | {"VescLink", "VescSession"})
             elif isinstance(node, ast.Attribute) and node.attr == "send":
                 names = {"send"}
-            if names and rel != "racecar/motor.py" and not (rel == "racecar/daemon.py" and names == {"VescLink"}) \
-                    and not (rel == "racecar/check.py" and names == {"VescSession"}):
+            if names and rel != "racecar/car/motor.py" \
+                    and not (rel == "racecar/car/daemon.py" and names == {"VescLink"}) \
+                    and not (rel == "racecar/car/check.py" and names == {"VescSession"}):
                 offenders.append(f"{rel}:{node.lineno} {sorted(names)}")
     assert offenders == []
-    motor = (REPO / "racecar" / "motor.py").read_text()
+    motor = (REPO / "racecar" / "car" / "motor.py").read_text()
     # The one forward write is the pipeline's (gated) step, inside MotorOutput.drive.
     assert motor.count("pipeline.step(") == 1
 
 
 def test_loop_timing_uses_the_monotonic_clock() -> None:
     """No interval in the daemon's path is measured on the wall clock."""
-    for rel in ("racecar/daemon.py", "racecar/motor.py", "racecar/supervisor.py",
+    for rel in ("racecar/car/daemon.py", "racecar/car/motor.py", "racecar/car/supervisor.py",
                 "drivers/hokuyo.py", "drivers/vesc_link.py"):
         text = (REPO / rel).read_text()
         assert "time.time(" not in text and "datetime.now" not in text, rel
@@ -497,8 +505,8 @@ def test_an_unhandled_error_brakes_first_then_exits_1(tmp_path: Path) -> None:
     from drivers.emulated.hokuyo import EmulatedHokuyo
     from drivers.emulated.ports import PtyPort
     from drivers.emulated.vesc import EmulatedVesc
+    from racecar.car.daemon import Daemon
     from racecar.config import parse_config
-    from racecar.daemon import Daemon
 
     def boom() -> None:
         raise RuntimeError("planted fault")
@@ -524,3 +532,22 @@ def test_an_unhandled_error_brakes_first_then_exits_1(tmp_path: Path) -> None:
     code, last, servo = run(scenario())
     assert code == 1
     assert isinstance(last, SetCurrentBrake)
+
+
+def test_a_config_with_a_removed_key_starts_the_car_with_one_warning(tmp_path: Path) -> None:
+    """Scenario: the car's config still has `[daemon] rehearse_lead_s` (removed in 0.2.0) when
+    the service starts. Outcome: the daemon arms and drives, and its log names the key once,
+    as removed and ignored."""
+    async def scenario() -> str:
+        async with Bench(tmp_path, config={"drive": {"speed_mps": 1.0},
+                                           "daemon": {"rehearse_lead_s": 0.003}}) as bench:
+            await bench.wait_for(bench.driving, 20, "driving")
+            await bench.signal(signal.SIGHUP)  # a reload reads the same file again
+            await bench.wait_for(lambda: "config reloaded" in bench.log(), 20, "the reload")
+            await bench.signal(signal.SIGTERM)
+            assert await bench.exit_code() == 0
+            return bench.log()
+
+    log = run(scenario())
+    named = [line for line in log.splitlines() if "daemon.rehearse_lead_s" in line]
+    assert len(named) == 1 and "removed and ignored" in named[0], log

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from bench import Bench, host_commands, is_forward, walls
+
 from drivers.emulated.vesc import Fault
+from drivers.types import Scan
 from drivers.vesc import (
     Alive,
     FwVersionRequest,
@@ -34,9 +35,8 @@ from drivers.vesc import (
     encode,
 )
 from drivers.vesc_link import DEFAULT_FAULT_CLEAR_REPLIES, FaultCode, describe_fault
-from drivers.types import Scan
+from racecar.car.supervisor import Health, Supervisor
 from racecar.config import Config, DaemonConfig, LidarConfig
-from racecar.supervisor import Health, Supervisor
 
 STALE_S = 3 * 0.025  # the default stale-scan time on a UST-10LX (3 periods at 40 Hz)
 # As tests/test_daemon.py: the functional limit, then a keep-alive tick and a scheduling

@@ -14,12 +14,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench import BRAKED_COMMANDS_PER_HOLD, Bench, Switchable, is_forward, launcher, walls
 from mcap.reader import make_reader
 
-from bench import BRAKED_COMMANDS_PER_HOLD, Bench, Switchable, is_forward, launcher, walls
 from drivers.types import Scan
+from racecar.car.supervisor import Health, Supervisor
 from racecar.config import DaemonConfig
-from racecar.supervisor import Health, Supervisor
 
 PERIOD_S = 0.025  # the UST-10LX's scan period
 STEP_DELAY_S = 0.06  # more than two scan periods: scans arrive faster than they are handled
@@ -27,12 +27,12 @@ STALL_BOUND_S = 3 * PERIOD_S + 0.5  # the stale time, plus scheduling on a loade
 
 SLOW_STEP = launcher(f"""
 import time
-import racecar.pipeline
-_step = racecar.pipeline.Pipeline.step
+import racecar.control.pipeline
+_step = racecar.control.pipeline.Pipeline.step
 def slow_step(self, *args, **kwargs):
     time.sleep({STEP_DELAY_S})  # a host that needs this long per control step
     return _step(self, *args, **kwargs)
-racecar.pipeline.Pipeline.step = slow_step
+racecar.control.pipeline.Pipeline.step = slow_step
 """)
 
 # The wall clock jumps an hour ahead 4 s after start, then two hours back at 5.5 s (NTP after a

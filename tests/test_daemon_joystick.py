@@ -12,10 +12,11 @@ import time
 from pathlib import Path
 
 from bench import Bench, is_forward, walls
-from drivers.vesc import SetCurrentBrake, SetDuty
 from fifo_pad import AXIS_MAX, LAUNCHER, record
+
+from drivers.vesc import SetCurrentBrake, SetDuty
+from racecar.car.joystick import EV_ABS, EV_KEY, EV_SYN, SYN_REPORT
 from racecar.config import ABS_Y, BTN_TL, BTN_TR
-from racecar.joystick import EV_ABS, EV_KEY, EV_SYN, SYN_REPORT
 
 RELEASE_BOUND_S = 0.25 + 0.5  # the 0.25 s, plus scheduling on a loaded 2-core machine
 

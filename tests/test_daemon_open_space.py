@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from bench import Bench, walls
+
 from drivers.emulated.hokuyo import EmulatedHokuyo, RangeSource
 from drivers.hokuyo_models import MODELS
 from drivers.vesc import SetCurrentBrake

@@ -20,10 +20,10 @@ from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
+from bench import Bench, Switchable, walls
 from mcap.reader import make_reader
 
-from bench import Bench, Switchable, walls
-from racecar import report
+from racecar.report import reading as report
 
 REPO = Path(__file__).resolve().parent.parent
 

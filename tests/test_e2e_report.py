@@ -4,10 +4,9 @@ the arithmetic the README's figures come from."""
 
 from __future__ import annotations
 
+import benchmark_scripts
 import numpy as np
 import pytest
-
-import benchmark_scripts
 
 e2e_report = benchmark_scripts.load("e2e_report")
 

@@ -13,14 +13,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import benchmark_scripts
 import numpy as np
 import pytest
 
 from racecar.sim.runner import LockStep, RunResult, run_scenario
 from racecar.sim.scenario import builtin_scenario
 from racecar.sim.suite import run_job, suite_jobs
-
-import benchmark_scripts
 
 sweep = benchmark_scripts.load("safety_sweep")
 
@@ -58,18 +57,27 @@ def test_from_the_seeds_start_the_follower_settles_with_no_overshoot_or_tail(sce
 
 
 # At 1.5 m/s the seed's gate parks the seed's car 0.7 s in, 4 mm off the line: 0.078 m over
-# 3 s. No car that keeps driving matches that from rest: the best steering a search over every
-# 40 Hz command sequence found for this car's motor and servo (3 m/s^2; 0.26 rad to the right
-# at 3.2 rad/s; no overshoot past 50 mm, settled by 3 s) gives 0.083 m (docs/step_response.py
-# --fastest prints it). This row stays a known miss; the next test bounds how far it misses.
-MISSED = pytest.mark.xfail(strict=True, reason="below what a car that keeps driving can do")
+# 3 s. No car that keeps driving matches that from rest, so that row is judged against what is
+# reachable instead: the fastest approach a search over every 40 Hz command sequence finds for
+# this car's motor and servo, open loop and knowing the wall exactly (3 m/s^2; 0.26 rad to the
+# right at 3.2 rad/s; no overshoot past 50 mm, settled by 3 s: 0.083 m; docs/step_response.py
+# --fastest prints it).
+step_response = benchmark_scripts.load("step_response", "docs")
 
 
-@pytest.mark.parametrize("scenario", [
-    "approach_45_slow", pytest.param("approach_45_fast", marks=MISSED), "approach_20_3mps"])
+@pytest.mark.parametrize("scenario", ["approach_45_slow", "approach_20_3mps"])
 def test_the_approach_is_at_most_the_seed_followers(scenario):
     assert (mean_error(recorded(scenario, "best"), 0.0, 3.0)
             <= mean_error(recorded(scenario, "seed"), 0.0, 3.0))
+
+
+def test_at_1_5_m_s_the_approach_is_within_5_percent_of_the_fastest_reachable():
+    fastest_m, overshoot_m = step_response.fastest_approach()
+    assert overshoot_m <= 0.05  # the search's own constraint, as the follower's
+    best = recorded("approach_45_fast", "best")
+    print(f"approach at 1.5 m/s: best {1000 * mean_error(best, 0.0, 3.0):.1f} mm, "
+          f"fastest open loop {1000 * fastest_m:.1f} mm")
+    assert mean_error(best, 0.0, 3.0) <= 1.05 * fastest_m
 
 
 def test_at_1_5_m_s_the_approach_is_within_10_percent_of_the_seeds_parked_car():

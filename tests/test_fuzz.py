@@ -22,18 +22,29 @@ import subprocess
 import sys
 from pathlib import Path
 
+import fuzz_targets
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import fuzz_targets
 from drivers.scip import MAX_REPLY_BYTES, BadReply, InfoReply, Reply, ScanBlock, ScipParser
-from drivers.scip_encode import (encode_info_reply, encode_legacy_reply, encode_reply,
-                                 encode_scan)
-from drivers.vesc import (DEFAULT_MAX_PAYLOAD, Alive, FrameDecoder, FwVersion,
-                          GetValuesRequest, SetCurrent, SetCurrentBrake, SetDuty, SetRpm,
-                          SetServoPos, Values, encode, frame)
+from drivers.scip_encode import encode_info_reply, encode_legacy_reply, encode_reply, encode_scan
+from drivers.vesc import (
+    DEFAULT_MAX_PAYLOAD,
+    Alive,
+    FrameDecoder,
+    FwVersion,
+    GetValuesRequest,
+    SetCurrent,
+    SetCurrentBrake,
+    SetDuty,
+    SetRpm,
+    SetServoPos,
+    Values,
+    encode,
+    frame,
+)
 
 HERE = Path(__file__).resolve().parent
 

@@ -18,14 +18,28 @@ import pytest
 from fifo_pad import Event, Info
 from synthetic_scans import world_scan
 
-from racecar.actuation import steering_range_rad
-from racecar.command import DriveCommand, StopReason
+from racecar.car.joystick import (
+    ABS_RX,
+    ABS_Y,
+    BTN_TL,
+    BTN_TR,
+    EV_ABS,
+    EV_KEY,
+    EV_SYN,
+    SYN_DROPPED,
+    SYN_REPORT,
+    DeadMan,
+    JoystickConfig,
+    JoystickReader,
+    Mode,
+    normalise,
+)
 from racecar.config import Config, parse_section
+from racecar.control.actuation import steering_range_rad
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.gate import Gate
+from racecar.control.geometry import ScanPoints
 from racecar.errors import ConfigError
-from racecar.geometry import ScanPoints
-from racecar.joystick import (ABS_RX, ABS_Y, BTN_TL, BTN_TR, EV_ABS, EV_KEY, EV_SYN, SYN_DROPPED,
-                              SYN_REPORT, DeadMan, JoystickConfig, JoystickReader, Mode, normalise)
-from racecar.safety import Gate
 
 CFG = JoystickConfig(enabled=True)
 DEADMAN, TELEOP = CFG.deadman_button, CFG.teleop_button

@@ -20,20 +20,19 @@ from typing import Any
 
 import numpy as np
 import pytest
-
+from synthetic_scans import wall, world_scan
+from test_recorder import telemetry_at
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
-import racecar.live_view as live_view
-from racecar.command import DriveCommand, StopReason
+import racecar.logs.live_view as live_view
 from racecar.config import Config, LiveViewConfig
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.gate import GateVerdict
+from racecar.control.wall_fit import WallEstimate
 from racecar.errors import ConfigError
-from racecar.live_view import TOPICS, LiveView
-from racecar.recorder import CHANNELS, SCHEMAS, LogHandler, encode_message
-from racecar.safety import GateVerdict
-from racecar.wall_follower import WallEstimate
-from synthetic_scans import wall, world_scan
-from test_recorder import telemetry_at
+from racecar.logs.channels import CHANNELS, SCHEMAS, LogHandler, encode_message
+from racecar.logs.live_view import TOPICS, LiveView
 
 # The SDK's name for the Foxglove WebSocket protocol v1; older clients offer the older name.
 SUBPROTOCOLS = [Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1")]
@@ -207,13 +206,13 @@ def test_a_failure_inside_is_counted_and_logged_once_not_raised(
             subscribe_all(client)
             monkeypatch.setattr(live_view, "encode_message", broken)
             monkeypatch.setattr(live_view, "_ERROR_LOG_PERIOD_S", math.inf)
-            with caplog.at_level(logging.WARNING, logger="racecar.live_view"):
+            with caplog.at_level(logging.WARNING, logger="racecar.logs.live_view"):
                 for i in range(20):
                     view.command(DriveCommand(1.0, 0.0), verdict(), None, i * 0.025)
         stats = view.stats
     assert stats.failed == 20
     assert stats.last_error == "/command: ValueError: cannot encode"
-    (record,) = [r for r in caplog.records if r.name == "racecar.live_view"]
+    (record,) = [r for r in caplog.records if r.name == "racecar.logs.live_view"]
     assert "cannot encode" in record.getMessage()
 
 

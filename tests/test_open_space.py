@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from synthetic_scans import beam_angles, make_scan, with_beams
 
 from drivers.types import Beam, Scan
+from racecar.car.supervisor import Health, Supervisor
 from racecar.config import parse_config
 from racecar.sim.runner import LockStep, RunResult
 from racecar.sim.scenario import Scenario, builtin_scenario, parse_scenario
-from racecar.supervisor import Health, Supervisor
-from synthetic_scans import beam_angles, make_scan, with_beams
 
 PERIOD_S = 0.025
 

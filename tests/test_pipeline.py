@@ -14,15 +14,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from synthetic_scans import Circle, Segment, beam_angles, cast, make_scan, wall, world_scan
 
 from drivers.types import Telemetry
-from racecar.command import DriveCommand, StopReason
 from racecar.config import parse_config
-from racecar.pipeline import Pipeline
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.pipeline import Pipeline
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import parse_scenario
 from racecar.sim.suite import run_job, suite_jobs
-from synthetic_scans import Circle, Segment, beam_angles, cast, make_scan, wall, world_scan
 
 DT = 0.025  # one scan at 40 Hz
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 import serial
-
 from bench import Bench, walls
+
 from drivers import port_lock
 from drivers.emulated.hokuyo import EmulatedHokuyo
 from drivers.emulated.ports import PtyPort

@@ -17,19 +17,19 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-import racecar.recorder as recorder_module
+import racecar.logs.recorder as recorder_module
 from drivers.types import Beam, Scan, Telemetry, beams_where
-from racecar.command import DriveCommand, StopReason
 from racecar.config import Config, parse_section
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.gate import GateVerdict
+from racecar.control.wall_fit import WallEstimate
 from racecar.errors import ConfigError
-from racecar.recorder import CHANNELS, LogConfig, LogHandler, Recorder
-from racecar.safety import GateVerdict
-from racecar.wall_follower import WallEstimate
+from racecar.logs.channels import CHANNELS, LogHandler
+from racecar.logs.recorder import LogConfig, Recorder
 
 ANGLES = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
 PERIOD_S = 0.025
@@ -158,13 +158,13 @@ def test_log_time_is_the_callers_clock_plus_the_offset(tmp_path: Path) -> None:
 def test_a_full_queue_drops_and_counts_without_waiting(tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     gate = threading.Event()
-    real = recorder_module._encode
+    real = recorder_module.encode
 
     def slow_encode(*args: Any) -> dict[str, Any]:
         gate.wait(10.0)  # a wedged disk, as the producers see it
         return real(*args)
 
-    monkeypatch.setattr(recorder_module, "_encode", slow_encode)
+    monkeypatch.setattr(recorder_module, "encode", slow_encode)
     rec = Recorder(LogConfig(folder=str(tmp_path), queue_size=16))
     scan = scan_at(0)
     started = time.perf_counter()
@@ -273,7 +273,7 @@ def test_a_file_cut_short_reads_up_to_its_last_complete_chunk(tmp_path: Path, ke
 
 def test_a_file_still_open_reads_up_to_the_last_flush(tmp_path: Path) -> None:
     """A power loss mid-run: no footer, no summary; every message flushed before it reads."""
-    from racecar.report import read_run
+    from racecar.report.reading import read_run
 
     rec = Recorder(LogConfig(folder=str(tmp_path), flush_period_s=0.05), run_name="run")
     try:

@@ -12,13 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from test_recorder import PERIOD_S, record_synthetic_run
 
-from racecar import report
-from racecar.command import DriveCommand, StopReason
 from racecar.config import Config, DriveConfig, DriveMode
-from racecar.recorder import LogConfig, Recorder
+from racecar.control.command import DriveCommand, StopReason
+from racecar.logs.recorder import LogConfig, Recorder
+from racecar.report import cli as report_cli
+from racecar.report import drawing
+from racecar.report import reading as report
 
 DESIRED = Config().drive.desired_distance_m
 
@@ -32,8 +33,8 @@ def _record(folder: Path, name: str, **kwargs: object) -> Path:
 
 def _main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser()
-    report.add_arguments(parser)
-    return report.run(parser.parse_args(argv))
+    report_cli.add_arguments(parser)
+    return report_cli.run(parser.parse_args(argv))
 
 
 def test_known_distances_give_the_seeds_score_and_the_stop_events(tmp_path: Path) -> None:
@@ -177,10 +178,11 @@ def _record_open_space_stop(folder: Path) -> Path:
     """A straight run at 1 m/s through open space (no echo beyond a pillar and a side wall,
     two beams too near behind the gate's half plane, a patch of error codes), the real gate in
     the loop, until a board appears 0.45 m ahead and the gate stops the car."""
-    from drivers.types import Beam
-    from racecar.pipeline import Pipeline
-    from racecar.config import parse_config
     from synthetic_scans import wall, with_beams, world_scan
+
+    from drivers.types import Beam
+    from racecar.config import parse_config
+    from racecar.control.pipeline import Pipeline
 
     config = parse_config({"drive": {"mode": "straight", "speed_mps": 1.0}})
     pipeline = Pipeline(config)
@@ -221,12 +223,12 @@ def test_the_scan_at_a_stop_shows_the_car_its_swept_path_and_every_beam_class(
     counts = {b: int(np.count_nonzero(beams == b)) for b in Beam}
     assert all(counts[b] > 0 for b in Beam) and run.scan_detection_m[20] == 4.0
     fig, ax = plt.subplots()
-    report._draw_stop_scan(ax, run, 20, event, report._footprints(run))
+    drawing._draw_stop_scan(ax, run, 20, event, drawing._footprints(run))
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     plt.close(fig)
     assert labels == ["no echo (to 4 m)", "swept path tested", "car", "range",
                       f"too near ({counts[Beam.TOO_NEAR]})", f"error ({counts[Beam.ERROR]})"]
-    assert report.plot_run(run, tmp_path / "figures")[-1].name == "open-000-stops.png"
+    assert drawing.plot_run(run, tmp_path / "figures")[-1].name == "open-000-stops.png"
 
 
 def test_a_file_recorded_before_the_beam_classes_reads_a_range_of_0_as_an_error(

@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from synthetic_scans import beam_angles, make_scan, wall, with_beams, world_scan
 
 from drivers.types import Beam, Scan, Telemetry
-from racecar.command import DriveCommand, StopReason
 from racecar.config import parse_config
-from racecar.geometry import Footprint, ScanPoints, swept_mask
-from racecar.safety import (TOO_NEAR_RANGE_M, Gate, gate_footprint, speed_for_stopping_m,
-                            stopping_distance_m)
-from synthetic_scans import beam_angles, make_scan, wall, with_beams, world_scan
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.footprints import gate_footprint
+from racecar.control.gate import TOO_NEAR_RANGE_M, Gate
+from racecar.control.geometry import Footprint, ScanPoints, swept_mask
+from racecar.control.stopping import speed_for_stopping_m, stopping_distance_m
 
 STEERING = (-0.2634, 0.3135)
 HEAD_ON = ((0.0, -5.0), (0.0, 5.0))  # shifted to x = D by `ahead`

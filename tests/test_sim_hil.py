@@ -21,9 +21,9 @@ from typing import Any
 import pytest
 
 from drivers.vesc_messages import CommId
-from racecar.actuation import Actuator, MotorMode
-from racecar.command import DriveCommand
 from racecar.config import ActuationConfig, ActuationMode, parse_config
+from racecar.control.actuation import Actuator, MotorMode
+from racecar.control.command import DriveCommand
 from racecar.sim import cli, hil
 from racecar.sim.runner import RunResult, run_scenario
 from racecar.sim.scenario import Scenario, merge_tables, parse_scenario
@@ -147,7 +147,7 @@ def test_vesc_commands_turn_back_into_the_commanded_speed_and_steering(
     actuator = Actuator(cfg, telemetry_timeout_s=0.1)
     for speed, steering in [(1.0, 0.2), (2.5, -0.25), (0.0, 0.0), (-0.5, 0.1)]:
         setpoint = actuator.setpoint(DriveCommand(speed, steering), None, 0.0)
-        # As the daemon sends them: ERPM rounded to an integer (`racecar.motor`).
+        # As the daemon sends them: ERPM rounded to an integer (`racecar.car.motor`).
         motor, value = ((CommId.SET_DUTY, setpoint.value) if setpoint.motor is MotorMode.DUTY
                         else (CommId.SET_RPM, round(setpoint.value)))
         back = hil.command_from_vesc(motor, value, setpoint.servo, cfg)

@@ -274,7 +274,7 @@ def test_a_recorded_map_run_names_its_map_and_the_report_draws_it(maps: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from racecar import report
+    from racecar.report import drawing, reading
     from racecar.sim import plots
 
     world, pose, drive, _ = RUNS[2]  # the loop, 1 s of it
@@ -282,14 +282,14 @@ def test_a_recorded_map_run_names_its_map_and_the_report_draws_it(maps: Path,
     result = run_scenario(parse_scenario(table, maps), BASE, record_dir=tmp_path)
     assert plots.plot_run(result, tmp_path / "sim.png").stat().st_size > 0
     (recorded,) = tmp_path.glob("*.mcap")
-    run = report.read_run(recorded)
+    run = reading.read_run(recorded)
     assert run.map == {"path": str((maps / "loop.yaml").resolve()),
                        "sha256": load_map("loop.yaml", maps).sha256}
     fig, ax = plt.subplots()
-    assert report._draw_map(ax, run) == " on loop.yaml" and ax.images  # drawn under the path
+    assert drawing._draw_map(ax, run) == " on loop.yaml" and ax.images  # drawn under the path
     run.map = {**run.map, "sha256": "0" * 64}  # another grid under the same name
     fig2, ax2 = plt.subplots()
-    assert "changed since the run" in report._draw_map(ax2, run) and not ax2.images
+    assert "changed since the run" in drawing._draw_map(ax2, run) and not ax2.images
     plt.close(fig)
     plt.close(fig2)
 

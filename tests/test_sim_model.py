@@ -15,7 +15,7 @@ import pytest
 
 from drivers.hokuyo_models import MODELS, detection_range
 from drivers.types import Beam
-from racecar.command import DriveCommand
+from racecar.control.command import DriveCommand
 from racecar.sim.lidar import SimLidar, visible_range_m
 from racecar.sim.vehicle import Vehicle, VehicleParams, VehicleState
 from racecar.sim.world import ObstacleSpec, World, footprint_clearance

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from racecar import report
+from racecar.report import reading as report
 from racecar.sim.runner import run_scenario
 from racecar.sim.scenario import builtin_scenario
 

@@ -17,8 +17,13 @@ from drivers.types import Beam
 from racecar.config import DriveMode, FollowSide
 from racecar.errors import ConfigError
 from racecar.sim.runner import Simulation
-from racecar.sim.scenario import (LidarModel, builtin_scenario, load_scenario, merge_tables,
-                                  parse_scenario)
+from racecar.sim.scenario import (
+    LidarModel,
+    builtin_scenario,
+    load_scenario,
+    merge_tables,
+    parse_scenario,
+)
 
 ISSUE_EXAMPLE = """
 name = "left wall, fast"

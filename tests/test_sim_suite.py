@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from drivers.types import Scan, Telemetry
-from racecar.command import DriveCommand
 from racecar.config import Config
+from racecar.control.command import DriveCommand
 from racecar.sim import cli, runner
-from racecar.sim.scenario import builtin_scenario, parse_scenario
 from racecar.sim.plots import plot_suite
+from racecar.sim.scenario import builtin_scenario, parse_scenario
 from racecar.sim.suite import Job, SuiteRun, format_suite, run_job, run_suite, suite_jobs
 
 GO = DriveCommand(1.0, 0.0)

@@ -17,12 +17,14 @@ import shlex
 
 import pytest
 
-from racecar import cli, sweep
+from racecar import cli
 from racecar.config import parse_config
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, ConfigError
-from racecar.sweep import Progress, config_table, run_sweep, upper_bound_95
-from racecar.sweep_cli import with_settings
-from racecar.sweep_families import draw_cases, family_counts, make_cases, make_open_cases
+from racecar.sweep import runner as sweep_runner
+from racecar.sweep.cli import with_settings
+from racecar.sweep.families import draw_cases, family_counts, make_cases, make_open_cases
+from racecar.sweep.runner import Progress, config_table, run_sweep
+from racecar.sweep.summary import upper_bound_95
 
 BEST = parse_config({"preset": "best"})
 
@@ -65,7 +67,7 @@ def test_same_seed_same_rows_in_process_in_a_pool_and_on_a_dask_cluster() -> Non
 
 def test_a_cluster_that_cannot_be_reached_is_a_config_error(monkeypatch) -> None:
     pytest.importorskip("distributed")
-    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(sweep_runner, "CONNECT_TIMEOUT_S", 0.5)
     with pytest.raises(ConfigError, match="cannot reach its scheduler"):
         run_sweep(BEST, count=1, seed=1, cluster="tcp://127.0.0.1:9")
 

@@ -17,9 +17,9 @@ import pytest
 
 from racecar import cli
 from racecar.config import REPO_CONFIG, load_config, parse_config
+from racecar.config.presets import Preset
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
-from racecar.presets import Preset
-from racecar.tune_space import best_table, load_space
+from racecar.tune.space import best_table, load_space
 
 # One row of each table: 8 s of Table I at 1.5 m/s, a wall at 45 degrees, a person at 1.5 m.
 ROWS = ["Left Side Fast", "wall 2.5 m/s +45 deg", "person 1 m/s at 1.5 m"]

@@ -7,16 +7,17 @@ import math
 
 import numpy as np
 import pytest
+from synthetic_scans import beam_angles, cast, make_scan, wall, with_beams, world_scan
 
 from drivers.types import Beam
-from racecar.command import StopReason
 from racecar.config import Config, FitMethod, FollowSide, parse_config
-from racecar.geometry import ScanPoints, median, median_of_lowest, swept_mask
-from racecar.safety import gate_footprint
-from racecar.steering_law import StateLaw
-from racecar.wall_follower import (FollowMode, Pid, WallFollower, fit_line, no_wall_reason,
-                                   wall_angle)
-from synthetic_scans import beam_angles, cast, make_scan, wall, with_beams, world_scan
+from racecar.control.command import StopReason
+from racecar.control.footprints import gate_footprint
+from racecar.control.geometry import ScanPoints, median, median_of_lowest, swept_mask
+from racecar.control.pid import Pid
+from racecar.control.steering_law import StateLaw
+from racecar.control.wall_fit import fit_line, wall_angle
+from racecar.control.wall_follower import FollowMode, WallFollower, no_wall_reason
 
 STEERING = (-0.2634, 0.3135)  # what the MIT/F1TENTH servo limits give
 
@@ -388,7 +389,7 @@ def test_the_turn_limit_never_forces_a_turn_away():
     assert follower("best").step(turn_scan(0.24), 0.0, False).steering_rad == 0.0
 
 
-# -- the state law (racecar.steering_law) --------------------------------------------------------
+# -- the state law (racecar.control.steering_law) --------------------------------------------------------
 
 
 def state_law(desired_m: float = 0.5, delay_s: float = 0.0):

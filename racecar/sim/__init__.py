@@ -7,6 +7,10 @@ subprocess and feeds it through the emulated Hokuyo and VESC on pseudo-terminals
 Modules: `vehicle` (the car's dynamics and footprint), `world` (walls, obstacles, exact
 clearance geometry), `lidar` (the simulated Hokuyo), `scenario` (the TOML format), `runner`
 (simulated time and the truth), `hil` (the daemon in the loop), `suite` (the report's
-experiments), `plots` (figures, needs matplotlib), `cli` (`racecar sim`). This package imports nothing on import, so that loading
-the `racecar` command line does not load the simulator; the daemon never imports it.
+experiments), `plots` (figures, needs matplotlib), `grid_map` (occupancy-grid maps), `cli` (`racecar sim`).
+
+May use the control core, the logs (a run recorded as MCAP), the config and the emulated
+devices; must not import the car's daemon (HIL runs it as a subprocess) or any tool. This
+package imports nothing on import, so that loading the `racecar` command line does not load
+the simulator.
 """

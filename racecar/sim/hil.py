@@ -53,8 +53,8 @@ from drivers.emulated.hokuyo import EmulatedHokuyo, source_values
 from drivers.emulated.ports import PtyPort, without_gc_pauses
 from drivers.emulated.vesc import EmulatedVesc
 from drivers.vesc_messages import CommId
-from racecar.command import DriveCommand
 from racecar.config import ActuationConfig, ActuationMode, Config, parse_config, to_toml
+from racecar.control.command import DriveCommand
 from racecar.errors import ConfigError
 from racecar.sim.runner import RunResult, Simulation
 from racecar.sim.scenario import Scenario, merge_tables
@@ -62,7 +62,7 @@ from racecar.sim.scenario import Scenario, merge_tables
 _LOGGER = logging.getLogger(__name__)
 
 # The daemon's log lines when its supervisor arms and when it holds the car
-# (`racecar.daemon.Daemon._log_state`, in the format `racecar.cli` uses when stderr is not a
+# (`racecar.car.daemon.Daemon._log_state`, in the format `racecar.cli` uses when stderr is not a
 # terminal).
 ARMED_LINE = "INFO racecar: armed"
 HELD_PREFIX = "WARNING racecar: held:"
@@ -86,11 +86,11 @@ class HilError(RuntimeError):
 def command_from_vesc(motor: CommId, value: float, servo: float,
                       cfg: ActuationConfig) -> DriveCommand:
     """The speed and steering a motor command (its kind and argument) and a servo position
-    stand for: the inverse of `racecar.actuation` (a duty is read as the calibrated speed it
+    stand for: the inverse of `racecar.control.actuation` (a duty is read as the calibrated speed it
     drives, PI trim included).
 
     The command is known by its COMM id only: the VESC's command classes belong to the one
-    module that writes them (`racecar.motor`), and this module only reads the emulator's records.
+    module that writes them (`racecar.car.motor`), and this module only reads the emulator's records.
     """
     steering = (servo - cfg.steering_to_servo_offset) / cfg.steering_to_servo_gain
     if motor is CommId.SET_CURRENT_BRAKE:

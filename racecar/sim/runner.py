@@ -36,10 +36,10 @@ import numpy as np
 
 from drivers.hokuyo_models import MODELS
 from drivers.types import Telemetry
-from racecar.command import DriveCommand
 from racecar.config import Config, DriveMode, FollowSide
-from racecar.pipeline import Pipeline
-from racecar.recorder import LogConfig, Recorder
+from racecar.control.command import DriveCommand
+from racecar.control.pipeline import Pipeline
+from racecar.logs.recorder import LogConfig, Recorder
 from racecar.sim.lidar import SimLidar
 from racecar.sim.scenario import Scenario
 from racecar.sim.vehicle import Motion, Vehicle, VehicleState, wheel_command
@@ -245,7 +245,7 @@ class Simulation:
 class LockStep(Simulation):
     """One scenario's simulation in simulated time; `run()` carries it out once.
 
-    With a `recorder` (`racecar.recorder.Recorder`), every scan, telemetry poll, command with
+    With a `recorder` (`racecar.logs.recorder.Recorder`), every scan, telemetry poll, command with
     the gate's verdict and wall estimate, and the truth are recorded, in simulated time, as the
     daemon records a run on the car; `racecar report` reads the file.
     """

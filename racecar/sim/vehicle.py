@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from racecar.command import DriveCommand
 from racecar.config import ActuationConfig, ActuationMode, param
+from racecar.control.command import DriveCommand
 from racecar.errors import ConfigError
 
 

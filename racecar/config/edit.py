@@ -1,0 +1,84 @@
+"""Edit values in a config file in place, keeping everything else of it as a person wrote it.
+
+`set_values(path, {"actuation.duty_per_mps": 0.072, ...})` changes exactly those values:
+comments, key order, blank lines and formatting stay (tomlkit, the `calibrate` extra), and a
+key the file lacks is added at the end of its section (the section at the end of the file if it
+lacks that too). The order of operations keeps the old file whole whatever fails:
+
+1. the new text is made and validated with the normal loader (`racecar.config.load_config`),
+   from a temporary file beside the config, so a value out of range is refused naming the key
+   and the config is not touched;
+2. the old file is copied to `PATH.bak` (its mode kept);
+3. the temporary file, written and fsynced in full (a full disk fails here, before anything
+   is replaced), takes the config's mode and replaces it with one `rename`, which is atomic.
+
+What it must not do: decide values (the caller measured them) or know what a section means.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from racecar.config.loading import load_config
+from racecar.errors import ConfigError
+
+
+def edited_text(text: str, values: Mapping[str, Any]) -> str:
+    """`text` (a TOML document) with each dotted `section.key` set to its value."""
+    try:
+        import tomlkit
+    except ImportError:
+        raise ConfigError("writing the config needs tomlkit: pip install 'racecar[calibrate]'") from None
+    doc = tomlkit.parse(text)
+    for dotted, value in values.items():
+        section, key = dotted.split(".")
+        if section not in doc:
+            doc[section] = tomlkit.table()
+        table = doc[section]
+        if key in table:
+            table[key] = value  # tomlkit keeps the item's trailing comment and position
+        else:
+            table.add(key, value)
+    return tomlkit.dumps(doc)
+
+
+def set_values(path: str | Path, values: Mapping[str, Any]) -> Path:
+    """Write `values` into the config file at `path` (see the module docstring). Returns the
+    backup's path. Raises ConfigError (the new file would not load) or OSError (it could not be
+    written); in both cases the file at `path` is as it was."""
+    path = Path(path)
+    new = edited_text(path.read_text(encoding="utf-8"), values)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".new", dir=path.parent)
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
+            out.write(new)
+            out.flush()
+            os.fsync(out.fileno())
+        try:
+            load_config(tmp)
+        except ConfigError as err:
+            raise ConfigError(str(err).replace(str(tmp), str(path))) from None
+        backup = path.with_name(path.name + ".bak")
+        shutil.copy2(path, backup)
+        shutil.copymode(path, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return backup
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make the rename itself durable (a power loss must not bring the old name back empty)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -1,0 +1,59 @@
+"""The car's rectangles as the gate and the follower use them, from the config.
+
+`car_footprint` is the bare car; `gate_footprint` adds the gate's cushions (the side one never
+wider than a fraction of the gap the task asks for); `cushion_depth` says how deep points lie in
+the cushions; `pose_after_arc` is where the lidar is after a distance along an arc. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from racecar.config import Config
+from racecar.control.geometry import Footprint
+
+
+def car_footprint(config: Config) -> Footprint:
+    """The car's bare rectangle, with no cushion."""
+    car = config.car
+    return Footprint(car.front_m, car.rear_m, car.half_width_m, car.rear_axle_m, car.wheelbase_m)
+
+
+def cushion_depth(x: np.ndarray, y: np.ndarray, car: Footprint, side_m: float,
+                  front_m: float) -> np.ndarray:
+    """Each point's depth in the cushions: the least fraction f for which `car` expanded by
+    f x `side_m` at the sides and rear and f x `front_m` ahead contains it (< 1: inside the
+    cushions, <= 0: inside the car itself; NaN for NaN points)."""
+    side, front = max(side_m, 1e-9), max(front_m, 1e-9)
+    depth: np.ndarray = np.maximum(np.maximum((x - car.front_m) / front, (-car.rear_m - x) / side),
+                                   (np.abs(y) - car.half_width_m) / side)
+    return depth
+
+
+def pose_after_arc(box: Footprint, steering_rad: float,
+                   distance_m: float) -> tuple[float, float, float]:
+    """The lidar's pose (x, y, heading) in the current lidar frame once the rear axle's centre
+    has travelled `distance_m` along the arc of `steering_rad` (kinematic bicycle)."""
+    k = box.curvature(steering_rad)
+    turn = k * distance_m
+    if abs(turn) < 1e-9:
+        return distance_m, 0.0, turn
+    rear_x = -box.rear_axle_m + math.sin(turn) / k
+    rear_y = (1.0 - math.cos(turn)) / k
+    return (rear_x + box.rear_axle_m * math.cos(turn), rear_y + box.rear_axle_m * math.sin(turn),
+            turn)
+
+
+def gate_footprint(config: Config) -> Footprint:
+    """The car's rectangle with the gate's cushions.
+
+    The side cushion is at most `side_margin_gap_fraction` of the gap the task itself asks for
+    between the car's side and the wall it follows (desired distance - half width): a cushion
+    wider than that gap would make the gate refuse the very path the task sets.
+    """
+    car, cfg = config.car, config.safety
+    gap = max(config.drive.desired_distance_m - car.half_width_m, 0.0)
+    side = min(cfg.footprint_margin_m, cfg.side_margin_gap_fraction * gap)
+    return car_footprint(config).expanded(side, cfg.footprint_front_margin_m)
