@@ -455,10 +455,15 @@ async def settle(session: HokuyoSession) -> None:
 
 def test_timer_wrap_frozen_timestamp_dropped_points_and_health() -> None:
     async def main() -> None:
-        device = EmulatedHokuyo("UST-10LX", timer_start_ms=(1 << 24) - 60, seed=1)
+        # The timer starts 1.5 s before its wrap at the first connection: the session's start-up
+        # (a fraction of that, even on a stalled host) leaves scans from both sides of it.
+        wrap_s = (1 << 24) / 1000.0
+        device = EmulatedHokuyo("UST-10LX", timer_start_ms=(1 << 24) - 1500, seed=1)
         async with served(device, "pty") as port, await HokuyoSession.open(port.url) as session:
-            times = [(await session.next_scan()).sensor_time_s for _ in range(6)]
-            assert np.all(np.diff(times) > 0) and times[-1] > (1 << 24) / 1000.0
+            times = [(await session.next_scan()).sensor_time_s]
+            while times[-1] <= wrap_s + 0.1:  # read on until the wrap is well behind
+                times.append((await session.next_scan()).sensor_time_s)
+            assert times[0] < wrap_s and np.all(np.diff(times) > 0)
             device.freeze_timestamp()
             await settle(session)
             frozen = {(await session.next_scan()).sensor_time_s for _ in range(3)}
