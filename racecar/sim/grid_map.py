@@ -123,12 +123,14 @@ def load_map(path: str, base: Path) -> GridMap:
 
 
 def save_map(yaml_path: Path, occupied: np.ndarray, resolution_m: float,
-             origin: tuple[float, float]) -> Path:
-    """Write `occupied` (rows, cols; row 0 the top) as a trinary PGM (0 occupied, 254 free)
-    beside `yaml_path`, and the YAML naming it. Returns `yaml_path`."""
+             origin: tuple[float, float], image_suffix: str = ".pgm") -> Path:
+    """Write `occupied` (rows, cols; row 0 the top) as a trinary image (0 occupied, 254 free)
+    beside `yaml_path`, and the YAML naming it. Returns `yaml_path`. The image is a PGM, as
+    map_server's own maps are, or with `image_suffix` ".png" a PNG: a tenth of the bytes or
+    less, for the sweep's hundreds of drawn worlds."""
     from PIL import Image
 
-    image = yaml_path.with_suffix(".pgm")
+    image = yaml_path.with_suffix(image_suffix)
     Image.fromarray(np.where(occupied, 0, 254).astype(np.uint8), mode="L").save(image)
     yaml_path.write_text(f"image: {image.name}\nresolution: {resolution_m!r}\n"
                          f"origin: [{origin[0]!r}, {origin[1]!r}, 0.0]\nnegate: 0\n"

@@ -67,6 +67,7 @@ class Trace:
     command_speed_mps: np.ndarray
     command_steering_rad: np.ndarray
     stop: np.ndarray  # bool: the gate's command was a stop
+    reason: np.ndarray  # str: the gate's command's reason ("" when it passed unchanged)
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,6 +149,7 @@ class Simulation:
         self.following = config.drive.mode is DriveMode.WALL_FOLLOW
         self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
         self._rows: list[tuple[float, ...]] = []
+        self._reasons: list[str] = []  # one a row: the trace's text column
         self.collided = False
         self.impact_speed_mps = 0.0
         self.clearance_m = math.inf
@@ -216,12 +218,14 @@ class Simulation:
         s = self.vehicle.state
         self._rows.append((now, s.x_m, s.y_m, s.heading_rad, s.speed_mps, wall,
                            self.clearance_m, cmd.speed_mps, cmd.steering_rad, is_stop(cmd)))
+        self._reasons.append(getattr(cmd.reason, "value", cmd.reason))
         return wall
 
     def result(self, wall_s: float) -> RunResult:
         """The run reduced to the result keys, `wall_s` the wall-clock seconds it took."""
         cols = np.array(self._rows, dtype=np.float64).reshape(-1, 10).T
-        trace = Trace(*cols[:9], stop=cols[9].astype(bool))
+        trace = Trace(*cols[:9], stop=cols[9].astype(bool),
+                      reason=np.array(self._reasons, dtype=str))
         stops = trace.stop
         rising = int(np.count_nonzero(stops[1:] & ~stops[:-1]) + (1 if stops[:1].any() else 0))
         desired = self.config.drive.desired_distance_m if self.following else None

@@ -4,15 +4,21 @@
     racecar sweep --count 20000 --workers 2 --out runs.jsonl
     racecar sweep --cluster tcp://HOST:8786 --count 200000     on a Dask cluster
     racecar sweep --replay 167 1037      write those runs' scenarios, print how to replay them
-    options: --seed N, --families obstacle,wall_follow,open, --config PATH, --preset NAME,
-             --set KEY=VALUE, --json
+    racecar sweep --families progress --count 200      does the car keep going (drawn worlds)
+    racecar sweep --families progress --maps DIR       ... on the maps under DIR
+    options: --seed N, --families obstacle,wall_follow,open | progress, --config PATH,
+             --preset NAME, --set KEY=VALUE, --json
 
 The config is `--config PATH`, else the car's or the repository's config.toml, else the
 built-in defaults, then `--preset`, then each `--set` (a key the preset sets needs
 `--preset custom`). The same seed, count and families give the same runs whatever runs them.
 Rows (`--out FILE`, JSON lines) hold each run's scenario and verdict; each preventable
-collision and false stop is also written as a scenario file beside them, with the config, and
-the `racecar sim` command that replays it is printed. Exit 1 if there was any.
+collision and false stop (and, in the progress family, each run parked for good) is also
+written as a scenario file beside them, with the config, and the `racecar sim` command that
+replays it is printed. Exit 1 if there was any. The progress family (`racecar.sweep.progress`)
+runs alone; it writes its drawn worlds beside the rows (`FILE`'s stem + `-worlds/`, else
+sweep-out/worlds/), or drives on the maps of `--maps DIR` (repeatable; each map that cannot be
+used is named on stderr, with why).
 
 This module owns the command line only; the sweep is `racecar.sweep.runner`.
 """
@@ -30,9 +36,12 @@ from typing import Any
 from racecar.config import Config, default_config_path, load_file, parse_config, to_toml
 from racecar.config.presets import Preset, preset_values
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
-from racecar.sweep.families import FAMILIES, Case, draw_cases
-from racecar.sweep.runner import SweepResult, config_table, run_sweep
-from racecar.sweep.summary import format_summary, format_table
+from racecar.sweep.families import FAMILIES
+from racecar.sweep.lanes import PublishedMap, find_maps
+from racecar.sweep.progress import PROGRESS
+from racecar.sweep.progress_judge import ProgressOutcome
+from racecar.sweep.runner import AnyCase, SweepResult, config_table, draw_sweep_cases, run_sweep
+from racecar.sweep.summary import format_progress_table, format_summary, format_table
 
 DEFAULT_COUNT = 2600  # the README's 2000 runs and its 600 open-space ones
 DEFAULT_REPLAY_DIR = Path("sweep-out")
@@ -43,8 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, default=DEFAULT_COUNT, metavar="N",
                         help=f"runs (default {DEFAULT_COUNT})")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the sweep (default 1)")
-    parser.add_argument("--families", default=",".join(FAMILIES), metavar="LIST",
-                        help=f"comma-separated, of {', '.join(FAMILIES)} (default all)")
+    parser.add_argument("--families", "--family", default=",".join(FAMILIES), metavar="LIST",
+                        help=f"comma-separated, of {', '.join(FAMILIES)} (default these), or "
+                             f"{PROGRESS} alone")
+    parser.add_argument("--maps", type=Path, action="append", default=[], metavar="DIR",
+                        help=f"{PROGRESS}: drive on every map YAML under DIR (repeatable) "
+                             "instead of drawn worlds")
     parser.add_argument("--config", type=Path, metavar="PATH", help="the config to sweep")
     parser.add_argument("--preset", choices=[p.value for p in Preset],
                         help="override the config's preset")
@@ -102,7 +115,7 @@ def load_sweep_config(path: Path | None, preset: str | None,
     return config, source + "".join(f" --set {s}" for s in settings)
 
 
-def write_replays(cases: Iterable[Case], config: Config, folder: Path) -> list[str]:
+def write_replays(cases: Iterable[AnyCase], config: Config, folder: Path) -> list[str]:
     """Each case as a scenario file in `folder`, with the config; the commands replaying them."""
     folder.mkdir(parents=True, exist_ok=True)
     config_path = folder / "config.toml"
@@ -115,11 +128,26 @@ def write_replays(cases: Iterable[Case], config: Config, folder: Path) -> list[s
     return commands
 
 
-def _sweep(args: argparse.Namespace, config: Config, families: list[str]) -> SweepResult:
+def load_maps(folders: Sequence[Path]) -> list[PublishedMap]:
+    """The maps under `folders`; each one that cannot be used named on stderr, with why."""
+    maps: list[PublishedMap] = []
+    for folder in folders:
+        found, problems = find_maps(folder)
+        for line in problems:
+            print(f"racecar sweep: {line}", file=sys.stderr)
+        maps += found
+    if folders and not maps:
+        raise ConfigError(f"--maps: no usable map under {', '.join(map(str, folders))}")
+    return maps
+
+
+def _sweep(args: argparse.Namespace, config: Config, families: list[str], worlds: Path,
+           maps: list[PublishedMap]) -> SweepResult:
     """The sweep, its rows written to `--out` as they finish (a sweep cut short keeps them)."""
+    common = dict(count=args.count, seed=args.seed, families=families, workers=args.workers,
+                  cluster=args.cluster, progress=True, worlds=worlds, maps=maps)
     if args.out is None:
-        return run_sweep(config, count=args.count, seed=args.seed, families=families,
-                         workers=args.workers, cluster=args.cluster, progress=True)
+        return run_sweep(config, **common)
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         out = args.out.open("w", encoding="utf-8")
@@ -131,9 +159,7 @@ def _sweep(args: argparse.Namespace, config: Config, families: list[str]) -> Swe
         out.flush()
 
     with out:
-        return run_sweep(config, count=args.count, seed=args.seed, families=families,
-                         workers=args.workers, cluster=args.cluster, progress=True,
-                         on_rows=write)
+        return run_sweep(config, on_rows=write, **common)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -143,8 +169,11 @@ def run(args: argparse.Namespace) -> int:
         families = [f.strip() for f in args.families.split(",") if f.strip()]
         config, source = load_sweep_config(args.config, args.preset, args.set)
         folder = args.out.parent / f"{args.out.stem}-replay" if args.out else DEFAULT_REPLAY_DIR
+        worlds = (args.out.parent / f"{args.out.stem}-worlds" if args.out
+                  else DEFAULT_REPLAY_DIR / "worlds")
+        maps = load_maps(args.maps)
         if args.replay is not None:
-            cases = draw_cases(args.count, args.seed, families)
+            cases = draw_sweep_cases(args.count, args.seed, families, config, worlds, maps)
             by_index = {c.index: c for c in cases}
             missing = [i for i in args.replay if i not in by_index]
             if missing:
@@ -152,13 +181,14 @@ def run(args: argparse.Namespace) -> int:
                                   "the sweep's --count, --seed and --families)")
             print("\n".join(write_replays((by_index[i] for i in args.replay), config, folder)))
             return EXIT_OK
-        result = _sweep(args, config, families)
+        result = _sweep(args, config, families, worlds, maps)
     except ConfigError as err:
         print(f"racecar sweep: {err}", file=sys.stderr)
         return EXIT_CONFIG
     summary = result.summary
     flagged = [(c, o) for c, o in zip(result.cases, result.outcomes, strict=True)
-               if o.preventable or o.false_stop]
+               if o.preventable or o.false_stop
+               or (isinstance(o, ProgressOutcome) and o.parked_for_good)]
     commands = write_replays((c for c, _ in flagged), config, folder) if flagged else []
     out = sys.stderr if args.json else sys.stdout
     if args.json:
@@ -169,13 +199,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"racecar sweep: {summary['runs']} runs ({', '.join(families)}), seed {args.seed}, "
               f"config {source} (preset {config.preset.value}), {where}, {summary['wall_s']:.0f} s"
               "\n")
-        print(format_table(result.outcomes) + "\n")
+        table = format_progress_table if PROGRESS in families else format_table
+        print(table(result.outcomes) + "\n")
         print(format_summary(summary))
     if args.out:
         print(f"rows: {args.out}", file=out)
     for (case, o), command in list(zip(flagged, commands, strict=True))[:SHOWN]:
-        print(f"{'preventable collision' if o.preventable else 'false stop'} "
-              f"(run {case.index}, {case.kind}): {command}", file=out)
+        what = ("preventable collision" if o.preventable else "false stop" if o.false_stop
+                else "parked for good")
+        print(f"{what} (run {case.index}, {case.kind}): {command}", file=out)
     if len(flagged) > SHOWN:
         print(f"... and {len(flagged) - SHOWN} more in {folder}", file=out)
     return EXIT_FAILURE if flagged else EXIT_OK

@@ -83,8 +83,10 @@ def _uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(rng.uniform(lo, hi))
 
 
-def _common(rng: np.random.Generator, index: int, name: str, speed: float,
-            duration: float) -> dict[str, Any]:
+def scenario_header(rng: np.random.Generator, index: int, name: str, speed: float,
+                    duration: float) -> dict[str, Any]:
+    """A case's name, duration, lidar, noise seed and sensor noise (0-3 cm, 0-5 % dropouts);
+    the progress family's cases share it (`racecar.sweep.progress`)."""
     return {
         "name": f"{index}: {name}", "duration_s": round(duration, 3), "lidar": LIDAR,
         "seed": int(rng.integers(0, 2**31)),
@@ -110,7 +112,7 @@ def obstacle_case(rng: np.random.Generator, index: int) -> Case:
         walls.append({"points": [[-2.0, round(-right, 4)], [round(end_x, 2), round(-right, 4)]]})
     obstacle = {"center": [round(center_x, 4), round(offset, 4)], "radius_m": round(radius, 4),
                 "appear_within_m": round(appear, 4)}
-    table = _common(rng, index, "obstacle", speed, duration) | {
+    table = scenario_header(rng, index, "obstacle", speed, duration) | {
         "drive": {"mode": "straight", "speed_mps": round(speed, 4)},
         "car": {"pose": [0.0, 0.0, 0.0]},
         "walls": walls,
@@ -167,7 +169,7 @@ def wall_follow_case(rng: np.random.Generator, index: int) -> Case:
     walls = [wall(y0)]
     if rng.random() < 0.5:  # the other side of the hall
         walls.append(wall(-sign * _uniform(rng, max(1.0, desired + 0.5), 3.0)))
-    table = _common(rng, index, f"wall_follow {side}", speed, duration) | {
+    table = scenario_header(rng, index, f"wall_follow {side}", speed, duration) | {
         "drive": {"mode": "wall_follow", "side": side, "speed_mps": round(speed, 4),
                   "desired_distance_m": round(desired, 4)},
         "car": {"pose": [0.0, 0.0, round(heading, 3)]},
@@ -195,7 +197,7 @@ def open_straight_case(rng: np.random.Generator, index: int) -> Case:
     speed = _uniform(rng, MIN_SPEED_MPS, MAX_SPEED_MPS)
     if rng.random() < 0.2:
         duration = _uniform(rng, 4.0, 8.0)
-        table = _common(rng, index, "open_clear", speed, duration) | {
+        table = scenario_header(rng, index, "open_clear", speed, duration) | {
             "drive": {"mode": "straight", "speed_mps": round(speed, 4)},
             "car": {"pose": [0.0, 0.0, 0.0]},
             "walls": _open_walls(rng, speed * duration)}
@@ -211,7 +213,7 @@ def open_straight_case(rng: np.random.Generator, index: int) -> Case:
         sight = detection_range(MODELS[LIDAR].model)
         assert sight is not None
         visible = float(visible_range_m(sight, np.array([reflectance]))[0])
-    table = _common(rng, index, "open_obstacle", speed, duration) | {
+    table = scenario_header(rng, index, "open_obstacle", speed, duration) | {
         "drive": {"mode": "straight", "speed_mps": round(speed, 4)},
         "car": {"pose": [0.0, 0.0, 0.0]},
         "walls": _open_walls(rng, center_x + speed * duration),
@@ -243,7 +245,7 @@ def open_follow_case(rng: np.random.Generator, index: int) -> Case:
     if rng.random() < 0.5:  # the far side of the room, out of sight or nearly
         y = -sign * _uniform(rng, *OPEN_SIDE_WALL_M)
         walls.append({"points": [[-5.0, round(y, 3)], [round(end_x + 30.0, 2), round(y, 3)]]})
-    table = _common(rng, index, f"open_follow {side}", speed, duration) | {
+    table = scenario_header(rng, index, f"open_follow {side}", speed, duration) | {
         "drive": {"mode": "wall_follow", "side": side, "speed_mps": round(speed, 4),
                   "desired_distance_m": round(desired, 4)},
         "car": {"pose": [0.0, 0.0, round(heading, 3)]},

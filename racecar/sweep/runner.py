@@ -1,14 +1,16 @@
 """The randomized safety sweep: thousands of random scenarios in the lock-step simulator, judged
 by the physics, on one core, a local process pool or a Dask cluster, with the same rows whichever.
 
-`run_sweep(config, count=..., seed=...)` draws the cases (`racecar.sweep.families`) in the
-calling process, hands them out in chunks, runs and judges each (`racecar.sweep.judge`) and
-returns a `SweepResult`: one row a run in index order, and a summary. A run depends only on
+`run_sweep(config, count=..., seed=...)` draws the cases (`racecar.sweep.families`, or the
+progress family's, `racecar.sweep.progress`) in the calling process, hands them out in chunks,
+runs and judges each (`racecar.sweep.judge`, `racecar.sweep.progress_judge`) and returns a
+`SweepResult`: one row a run in index order, and a summary. A run depends only on
 (seed, index) and the config, never on which worker ran it or when, so `workers` and `cluster`
 change the time and nothing else (tests/test_sweep.py checks it for the pool and a
 `distributed.LocalCluster`).
 
-The summary is `racecar.sweep.summary`'s.
+The summary is `racecar.sweep.summary`'s. On a cluster, a progress sweep's worlds folder (or
+its maps) must be at the same path on every worker: the cases name the map files.
 
 This module owns running many cases. It does not draw or judge a case
 (`racecar.sweep.families`, `racecar.sweep.judge`), add them up (`racecar.sweep.summary`) or
@@ -26,24 +28,32 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from itertools import repeat
+from pathlib import Path
 from typing import Any, TextIO
 
 from racecar.config import Config
 from racecar.errors import ConfigError
 from racecar.sweep.families import FAMILIES, Case, draw_cases
 from racecar.sweep.judge import Outcome, run_case
+from racecar.sweep.lanes import PublishedMap
+from racecar.sweep.progress import PROGRESS, ProgressCase, draw_progress_cases
+from racecar.sweep.progress_judge import ProgressOutcome, run_progress_case
 from racecar.sweep.summary import row, summarize
 
 CHUNK = 10  # cases a task: a second of work, so handing them out costs little
 CONNECT_TIMEOUT_S = 30.0  # reaching a cluster's scheduler
 
 
+AnyCase = Case | ProgressCase
+AnyOutcome = Outcome | ProgressOutcome
+
+
 @dataclass(frozen=True, slots=True)
 class SweepResult:
     rows: list[dict[str, Any]]  # one a run, by index: the scenario and the verdict, JSON-safe
     summary: dict[str, Any]
-    outcomes: list[Outcome]
-    cases: list[Case]
+    outcomes: list[AnyOutcome]
+    cases: list[AnyCase]
 
 
 def config_table(config: Config) -> dict[str, Any]:
@@ -67,12 +77,28 @@ def config_table(config: Config) -> dict[str, Any]:
     return table(config) | {"preset": "custom"}
 
 
-def _run_chunk(cases: Sequence[Case], base: Mapping[str, Any]) -> list[Outcome]:
-    return [run_case(case, base) for case in cases]
+def _run_chunk(cases: Sequence[AnyCase], base: Mapping[str, Any]) -> list[AnyOutcome]:
+    return [run_progress_case(case, base) if isinstance(case, ProgressCase)
+            else run_case(case, base) for case in cases]
 
 
-def iter_outcomes(cases: Sequence[Case], base: Mapping[str, Any], workers: int = 1,
-                  cluster: str | None = None) -> Iterator[list[Outcome]]:
+def draw_sweep_cases(count: int, seed: int, families: Sequence[str], config: Config,
+                     worlds: Path | None = None,
+                     maps: Sequence[PublishedMap] = ()) -> list[AnyCase]:
+    """A sweep's cases: `draw_cases` of the safety families, or the progress family's alone
+    (`racecar.sweep.progress`: its worlds written into `worlds`, or on `maps`)."""
+    if PROGRESS not in families:
+        if maps:
+            raise ConfigError("--maps: only the progress family drives on maps")
+        return list(draw_cases(count, seed, families))
+    if len(families) > 1:
+        raise ConfigError(f"families: {PROGRESS} runs alone (its runs are judged on progress, "
+                          f"not on stopping)")
+    return list(draw_progress_cases(count, seed, config, worlds, maps))
+
+
+def iter_outcomes(cases: Sequence[AnyCase], base: Mapping[str, Any], workers: int = 1,
+                  cluster: str | None = None) -> Iterator[list[AnyOutcome]]:
     """Every case over `base` (a config table), a chunk at a time in case order: in this
     process (`workers` 1), a pool of `workers` processes, or on the Dask cluster whose
     scheduler is at `cluster`. In order, so rows can be written as they come."""
@@ -91,8 +117,8 @@ def iter_outcomes(cases: Sequence[Case], base: Mapping[str, Any], workers: int =
                 pool.shutdown(cancel_futures=True)
 
 
-def _on_cluster(chunks: list[list[Case]], base: Mapping[str, Any],
-                address: str) -> Iterator[list[Outcome]]:
+def _on_cluster(chunks: list[list[AnyCase]], base: Mapping[str, Any],
+                address: str) -> Iterator[list[AnyOutcome]]:
     try:
         from distributed import Client
     except ImportError:
@@ -109,8 +135,8 @@ def _on_cluster(chunks: list[list[Case]], base: Mapping[str, Any],
             yield future.result()
 
 
-def run_cases(cases: Sequence[Case], base: Mapping[str, Any], workers: int = 1,
-              cluster: str | None = None) -> list[Outcome]:
+def run_cases(cases: Sequence[AnyCase], base: Mapping[str, Any], workers: int = 1,
+              cluster: str | None = None) -> list[AnyOutcome]:
     """`iter_outcomes`, all of them."""
     return [o for chunk in iter_outcomes(cases, base, workers, cluster) for o in chunk]
 
@@ -141,13 +167,16 @@ class Progress:
 
 def run_sweep(config: Config, *, count: int, seed: int, families: Sequence[str] | None = None,
               workers: int = 1, cluster: str | None = None, progress: bool = False,
-              on_rows: Callable[[list[dict[str, Any]]], None] | None = None) -> SweepResult:
-    """`count` random runs of `families` (all by default) drawn from `seed`, with `config`;
-    `on_rows` gets the rows a chunk at a time, in index order, as they finish."""
-    cases = draw_cases(count, seed, FAMILIES if families is None else families)
+              on_rows: Callable[[list[dict[str, Any]]], None] | None = None,
+              worlds: Path | None = None, maps: Sequence[PublishedMap] = ()) -> SweepResult:
+    """`count` random runs of `families` (the safety families by default) drawn from `seed`,
+    with `config`; `on_rows` gets the rows a chunk at a time, in index order, as they finish.
+    The progress family writes its worlds into `worlds`, or drives on `maps`."""
+    cases = draw_sweep_cases(count, seed, FAMILIES if families is None else families, config,
+                             worlds, maps)
     started = time.perf_counter()
     show = Progress(len(cases)) if progress else None
-    outcomes: list[Outcome] = []
+    outcomes: list[AnyOutcome] = []
     rows: list[dict[str, Any]] = []
     for chunk in iter_outcomes(cases, config_table(config), workers, cluster):
         done = len(outcomes)

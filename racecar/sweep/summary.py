@@ -6,7 +6,8 @@ bound, at 95 %, on the preventable collisions' rate per run: 3/N for none in N r
 enough), `obstacle_runs` and `bound_95_per_obstacle_run` (the same over the runs that had an
 obstacle), `false_stop_bound_95`, `preventable_indices`, `false_stop_indices`, `wall_s`, and
 `families`: per family its `runs`, `collisions_preventable`, `false_stops` and its own figures
-(stopping margins, near misses, halls, dark obstacles).
+(stopping margins, near misses, halls, dark obstacles; for the progress family, runs parked for
+good, stuck, the shares of the cruise distance and of the bound, where and why cars parked).
 
 This module owns the arithmetic and the text; it runs nothing.
 """
@@ -14,6 +15,7 @@ This module owns the arithmetic and the text; it runs nothing.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
@@ -22,17 +24,22 @@ import numpy as np
 
 from racecar.sweep.families import FAMILIES, KINDS, MAX_SPEED_MPS, OPEN_KINDS, Case
 from racecar.sweep.judge import Outcome
+from racecar.sweep.progress import KINDS as PROGRESS_KINDS
+from racecar.sweep.progress import PROGRESS, SPEED_MPS, ProgressCase
+from racecar.sweep.progress_judge import ProgressOutcome, reason_key
 
 SPEED_BANDS = ((0.5, 1.5), (1.5, 2.5), (2.5, 3.5), (3.5, 4.01))
+PROGRESS_BANDS = ((1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, SPEED_MPS[1] + 0.01))
 FAMILY_OF_KIND = {"obstacle": "obstacle", "wall_follow": "wall_follow",
-                  **{kind: "open" for kind in OPEN_KINDS}}
+                  **{kind: "open" for kind in OPEN_KINDS},
+                  **{kind: PROGRESS for kind in PROGRESS_KINDS}}
 
 
 def _json_safe(value: Any) -> Any:
     return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
-def row(case: Case, outcome: Outcome) -> dict[str, Any]:
+def row(case: Case | ProgressCase, outcome: Outcome | ProgressOutcome) -> dict[str, Any]:
     """One run as a JSON line: its verdict (NaN and infinity as null) and its scenario."""
     return {"index": case.index, "family": FAMILY_OF_KIND[case.kind],
             **{k: _json_safe(v) for k, v in asdict(outcome).items() if k != "index"},
@@ -88,12 +95,42 @@ def _obstacle_figures(runs: Sequence[Outcome]) -> dict[str, Any]:
     }
 
 
-def _family_figures(family: str, runs: Sequence[Outcome]) -> dict[str, Any]:
+def _progress_figures(runs: Sequence[ProgressOutcome]) -> dict[str, Any]:
+    """Whether the car kept going (`racecar.sweep.progress_judge` says what each means)."""
+    parked = [o for o in runs if o.parked_for_good]
+    cruise = sum(o.speed_mps * o.duration_s for o in runs)
+    bounded = [o for o in runs if math.isfinite(o.bound_m)]
+    return {
+        "collisions": sum(1 for o in runs if o.collided),
+        "parked_for_good": len(parked),
+        "stuck": sum(1 for o in runs if o.stuck),
+        "runs_with_a_stop": sum(1 for o in runs if o.safety_stops),
+        # All the runs' travel over all their cruise distance (and over their bounds).
+        "share_of_cruise_distance": round(sum(o.travel_m for o in runs) / cruise, 4),
+        "share_of_bound": round(sum(o.travel_m for o in bounded)
+                                / sum(o.bound_m for o in bounded), 4) if bounded else None,
+        "parked_for_good_indices": [o.index for o in parked],
+        "parked_by_reason": dict(Counter(reason_key(o.end_reason) for o in parked)),
+        "parked_near": dict(Counter(o.parked_near or "-" for o in parked)),
+        "stops_by_reason": dict(sum((Counter(o.stop_reasons) for o in runs), Counter())),
+        "by_kind": {kind: {"runs": len(of), "parked_for_good": sum(o.parked_for_good for o in of),
+                           "collisions": sum(o.collided for o in of),
+                           "false_stops": sum(o.false_stop for o in of),
+                           "cruise_share_p50": _percentiles(o.cruise_share for o in of)["p50"]}
+                    for kind in PROGRESS_KINDS if (of := [o for o in runs if o.kind == kind])},
+        "cruise_share": _percentiles(o.cruise_share for o in runs),
+        "bound_share": _percentiles(o.bound_share for o in runs),
+    }
+
+
+def _family_figures(family: str, runs: Sequence[Any]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "runs": len(runs),
         "collisions_preventable": sum(1 for o in runs if o.preventable),
         "false_stops": sum(1 for o in runs if o.false_stop),
     }
+    if family == PROGRESS:
+        return out | _progress_figures(runs)
     if family == "obstacle":
         return out | _obstacle_figures(runs)
     follow = [o for o in runs if o.kind in ("wall_follow", "open_follow")]
@@ -114,7 +151,7 @@ def _family_figures(family: str, runs: Sequence[Outcome]) -> dict[str, Any]:
         **_obstacle_figures(obstacle)}
 
 
-def summarize(outcomes: Sequence[Outcome]) -> dict[str, Any]:
+def summarize(outcomes: Sequence[Outcome | ProgressOutcome]) -> dict[str, Any]:
     """The sweep's figures: the bound, preventable collisions, false stops, and per family."""
     n = len(outcomes)
     preventable = [o.index for o in outcomes if o.preventable]
@@ -132,7 +169,8 @@ def summarize(outcomes: Sequence[Outcome]) -> dict[str, Any]:
         "preventable_indices": preventable,
         "false_stop_indices": false,
         "families": {f: _family_figures(f, [o for o in outcomes if FAMILY_OF_KIND[o.kind] == f])
-                     for f in FAMILIES if any(FAMILY_OF_KIND[o.kind] == f for o in outcomes)},
+                     for f in (*FAMILIES, PROGRESS)
+                     if any(FAMILY_OF_KIND[o.kind] == f for o in outcomes)},
     }
 
 
@@ -148,9 +186,10 @@ def bound_sentence(summary: Mapping[str, Any]) -> str:
 
 
 def format_summary(summary: Mapping[str, Any]) -> str:
-    """Each family's counts on a line (its percentiles are in the JSON), then the bound."""
+    """Each family's counts on a line (its percentiles and lists are in the JSON), then the
+    bound."""
     lines = [f"{family:12} " + ", ".join(f"{k} {v}" for k, v in figures.items()
-                                         if not isinstance(v, dict))
+                                         if not isinstance(v, dict | list))
              for family, figures in summary["families"].items()]
     return "\n".join([*lines, "", bound_sentence(summary)])
 
@@ -175,7 +214,36 @@ def format_table(outcomes: Sequence[Outcome]) -> str:
                          str(len(stops)), str(false),
                          "-" if margins["p5"] is None else f"{margins['p5']:.3f}",
                          "-" if margins["p50"] is None else f"{margins['p50']:.3f}"])
+    return _table(head, rows)
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in [head, *rows]]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def format_progress_table(outcomes: Sequence[ProgressOutcome]) -> str:
+    """Per world kind and speed band: runs, collisions, parked for good, stuck, false stops,
+    and the shares of the cruise distance and of the bound driven (median and least)."""
+    head = ["kind", "speed m/s", "runs", "collided", "parked", "stuck", "false stops",
+            "cruise p50", "cruise min", "bound p50"]
+    rows = []
+    for kind in PROGRESS_KINDS:
+        for lo, hi in PROGRESS_BANDS:
+            band = [o for o in outcomes if o.kind == kind and lo <= o.speed_mps < hi]
+            if not band:
+                continue
+            cruise = _percentiles(o.cruise_share for o in band)
+            rows.append([kind, f"{lo:.0f}-{min(hi, SPEED_MPS[1]):.0f}", str(len(band)),
+                         str(sum(o.collided for o in band)),
+                         str(sum(o.parked_for_good for o in band)),
+                         str(sum(o.stuck for o in band)), str(sum(o.false_stop for o in band)),
+                         _share(cruise["p50"]), _share(cruise["min"]),
+                         _share(_percentiles(o.bound_share for o in band)["p50"])])
+    return _table(head, rows)
