@@ -21,6 +21,7 @@ This module reads files and measures grids; it draws no world, no case and runs 
 
 from __future__ import annotations
 
+import glob
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -200,7 +201,8 @@ def find_maps(folder: Path, need_centerline: bool = False
         raise ConfigError(f"{folder}: no such folder")
     maps: list[PublishedMap] = []
     problems: list[str] = []
-    for yaml in sorted(folder.rglob("*.yaml")):
+    # glob, not Path.rglob: it follows links to folders (a folder of links to some tracks).
+    for yaml in sorted(Path(p) for p in glob.glob(str(folder / "**" / "*.yaml"), recursive=True)):
         line = centerline_of(yaml)
         if need_centerline and not line.is_file():
             problems.append(f"{yaml}: skipped: no {line.name} beside it")

@@ -50,14 +50,17 @@ DIVIDER_M = 0.2  # the least wall between the legs of a hairpin: 4 cells
 
 @dataclass(frozen=True, slots=True)
 class Feature:
-    """Something a world has, for naming where a car parked: what, where, and how big (a
-    door's or pocket's width, a recess's or step's depth, a pillar's protrusion, a hairpin's or
-    corner's centre-line radius, 0 for a square corner)."""
+    """Something a world has, for naming where a car parked: what, where, how big (a door's
+    or pocket's width, a recess's or step's depth, a pillar's protrusion, a hairpin's or
+    corner's centre-line radius, 0 for a square corner) and which way it lies: from the
+    corridor into a wall's feature (a pillar: out of the wall), from a hairpin's centre to its
+    apex (NaN for a square corner)."""
 
     name: str
     x_m: float
     y_m: float
     size_m: float
+    toward_rad: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,9 +188,12 @@ class _Loop:
         half = np.full(len(points), self.width / 2)
         return Lane(points, half, half.copy())
 
-    def mark(self, name: str, side: _Side, u: float, v: float, size: float) -> None:
+    def mark(self, name: str, side: _Side, u: float, v: float, size: float, s: float) -> None:
+        """A feature of wall `s` (+1 outer, -1 inner) at (u, v), lying into that wall."""
         x, y = side.point(u, v)
-        self.features.append(Feature(name, round(x, 3), round(y, 3), round(size, 3)))
+        toward = math.atan2(s * side.out[1], s * side.out[0])
+        self.features.append(Feature(name, round(x, 3), round(y, 3), round(size, 3),
+                                     round(toward, 4)))
 
     def world(self, kind: str) -> DrawnWorld:
         occupied, origin = self.canvas.grid()
@@ -210,14 +216,14 @@ def _door(loop: _Loop, rng: np.random.Generator, side: _Side, s: float, u: float
     at = u + _uniform(rng, 0.3, length - door - 0.3)
     loop.canvas.box(side.box(at, at + door, *_wall(side, w, s, -0.01, WALL_M + 0.01)), False)
     loop.canvas.box(side.box(u, u + length, *_wall(side, w, s, WALL_M, WALL_M + depth)), False)
-    loop.mark("door", side, at + door / 2, s * w / 2, door)
+    loop.mark("door", side, at + door / 2, s * w / 2, door, s)
     return u + length
 
 
 def _recess(loop: _Loop, rng: np.random.Generator, side: _Side, s: float, u: float) -> float:
     length, depth = _uniform(rng, 0.6, 2.0), _uniform(rng, 0.2, 0.5)
     loop.canvas.box(side.box(u, u + length, *_wall(side, loop.width, s, -0.01, depth)), False)
-    loop.mark("recess", side, u + length / 2, s * loop.width / 2, depth)
+    loop.mark("recess", side, u + length / 2, s * loop.width / 2, depth, s)
     return u + length
 
 
@@ -230,7 +236,7 @@ def _pillars(loop: _Loop, rng: np.random.Generator, side: _Side, s: float, u: fl
         if k:
             u += _uniform(rng, 1.5, 3.0)
         loop.canvas.box(side.box(u, u + width, *_wall(side, w, s, -out, 0.01)), True)
-        loop.mark("pillar", side, u + width / 2, s * (w / 2 - out), out)
+        loop.mark("pillar", side, u + width / 2, s * (w / 2 - out), out, -s)
         u += width
     return u
 
@@ -247,7 +253,7 @@ def _step(loop: _Loop, rng: np.random.Generator, side: _Side, s: float, u: float
     else:
         loop.canvas.box(side.box(u, u + length, *_wall(side, w, s, -0.01, depth)), False)
     for end in (u, u + length):  # a car going either way meets one end first
-        loop.mark("step_in" if inward else "step_out", side, end, s * w / 2, depth)
+        loop.mark("step_in" if inward else "step_out", side, end, s * w / 2, depth, s)
     return u + length
 
 
@@ -257,7 +263,7 @@ def _pocket(loop: _Loop, rng: np.random.Generator, side: _Side, s: float, u: flo
     deepest = 3.0 if s > 0 else min(3.0, loop.inner_room_m)
     depth = _uniform(rng, 1.5, deepest)
     loop.canvas.box(side.box(u, u + width, *_wall(side, loop.width, s, -0.01, depth)), False)
-    loop.mark("pocket", side, u + width / 2, s * loop.width / 2, width)
+    loop.mark("pocket", side, u + width / 2, s * loop.width / 2, width, s)
     return u + width
 
 
@@ -320,8 +326,9 @@ class _Pen:
                                 self.y + length * k / n * math.sin(self.heading)))
         self.x, self.y = self.points[-1]
 
-    def arc(self, radius: float, turn: float) -> tuple[float, float]:
-        """A turn by `turn` rad (positive left) on `radius`; returns its centre."""
+    def arc(self, radius: float, turn: float) -> tuple[float, float, float]:
+        """A turn by `turn` rad (positive left) on `radius`; returns its centre and the
+        direction from there to the arc's middle."""
         side = 1.0 if turn > 0 else -1.0
         cx = self.x - side * radius * math.sin(self.heading)
         cy = self.y + side * radius * math.cos(self.heading)
@@ -332,7 +339,7 @@ class _Pen:
             self.points.append((cx + radius * math.cos(a), cy + radius * math.sin(a)))
         self.x, self.y = self.points[-1]
         self.heading += turn
-        return cx, cy
+        return cx, cy, math.remainder(start + turn / 2, 2 * math.pi)
 
 
 def track_world(rng: np.random.Generator) -> DrawnWorld:
@@ -369,8 +376,8 @@ def track_world(rng: np.random.Generator) -> DrawnWorld:
     every = points[:: round(0.1 / _Pen.STEP_M)]
     half = np.full(len(every), w / 2)
     return DrawnWorld("track", occupied, RES_M, origin, Lane(every, half, half.copy()),
-                      tuple(Feature(name, round(c[0], 3), round(c[1], 3), round(size, 3))
-                            for name, c, size in features))
+                      tuple(Feature(name, round(c[0], 3), round(c[1], 3), round(size, 3),
+                                    round(c[2], 4)) for name, c, size in features))
 
 
 DRAWERS: dict[str, Callable[[np.random.Generator], DrawnWorld]] = {
