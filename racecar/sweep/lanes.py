@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import glob
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,21 +189,28 @@ class PublishedMap:
 
 def centerline_of(yaml: Path) -> Path:
     """f1tenth_racetracks' centre line beside a map: NAME_map.yaml -> NAME_centerline.csv."""
-    name = yaml.stem.removesuffix("_map")
-    return yaml.with_name(f"{name}_centerline.csv")
+    return yaml.with_name(f"{map_name(yaml)}_centerline.csv")
 
 
-def find_maps(folder: Path, need_centerline: bool = False
-              ) -> tuple[list[PublishedMap], list[str]]:
+def map_name(yaml: Path) -> str:
+    """A map's name: NAME of NAME_map.yaml (f1tenth_racetracks'), else the file's stem."""
+    return yaml.stem.removesuffix("_map")
+
+
+def find_maps(folder: Path, need_centerline: bool = False, names: Collection[str] = (),
+              limit: int | None = None) -> tuple[list[PublishedMap], list[str]]:
     """Every map YAML under `folder` (sorted by path), read, with its lane or corridor cells;
     and one line for each that could not be used, saying why. `need_centerline`: only the
-    maps with a centre line (the others are listed as skipped)."""
+    maps with a centre line (the others are listed as skipped); `names`: only the maps of
+    these names (`map_name`), the others not read; `limit`: the first that many usable ones."""
     if not folder.is_dir():
         raise ConfigError(f"{folder}: no such folder")
     maps: list[PublishedMap] = []
     problems: list[str] = []
     # glob, not Path.rglob: it follows links to folders (a folder of links to some tracks).
     for yaml in sorted(Path(p) for p in glob.glob(str(folder / "**" / "*.yaml"), recursive=True)):
+        if (names and map_name(yaml) not in names) or (limit is not None and len(maps) >= limit):
+            continue
         line = centerline_of(yaml)
         if need_centerline and not line.is_file():
             problems.append(f"{yaml}: skipped: no {line.name} beside it")

@@ -10,11 +10,18 @@ Judged per run, from the trace (one row a scan) and the world's truth:
   over the last PARKED_FOR_GOOD_S of the run at least, from `parked_at_s` on; `still_s` is how
   long it was at rest at the end, `parked_x_m`/`parked_y_m` where, and `parked_near` the
   drawn world's nearest feature within PARKED_NEAR_M of it (a door, pocket, step, hairpin ...;
-  empty when none, or on a published map).
+  empty when none, or on a published map). **way on**: whether, by the truth, the car could
+  have moved on from there: its bare rectangle swept WAY_ON_M along one of WAY_ON_ARCS arcs,
+  forward or backward (at full lock, half lock, straight), stays farther from every wall than
+  the noise allows (as for false stops; the gate's cushions left out, since a car parked
+  against a wall is already inside them, and a recovery creeps). A car parked for good with a
+  way on is the controller's failure; one boxed in (no such arc) is the world's. In a pocket
+  narrower than the car's U-turn, backing out is the way on.
 - **stop reasons**: each stop (a rising edge of the trace's `stop`) counted by its reason's key
-  (the text before a colon: `path`, `no_wall`, `stuck`, ...); `end_reason` is the last
-  command's full reason (empty when it passed unchanged), and **stuck** whether its key is
-  `stuck` (the reason a recovery that gave up gives, which says why after the colon).
+  (its leading word: `path`, `no_wall`, `stuck`, ... of `no_wall: searched 3.01 m`);
+  `end_reason` is the last command's full reason (empty when it passed unchanged), **stuck**
+  whether it begins with `stuck` (the reason a recovery that gave up gives), and `stuck_why`
+  the rest of it (what it says after `stuck`, its colon dropped).
 - **shares of the cruise distance**: `cruise_share` = travel / (cruise speed x duration), and
   `bound_share` = travel / the physics bound for the start (`racecar.sweep.speed_profile`;
   NaN without a lane).
@@ -39,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -50,7 +58,9 @@ import numpy as np
 
 from racecar.config import Config
 from racecar.control.command import DriveCommand
-from racecar.control.footprints import gate_footprint, pose_after_arc
+from racecar.control.actuation import steering_range_rad
+from racecar.control.footprints import car_footprint, gate_footprint, pose_after_arc
+from racecar.control.geometry import Footprint
 from racecar.control.stopping import stopping_distance_m
 from racecar.sim.grid_map import GridMap, load_map
 from racecar.sim.runner import AT_REST_MPS, LockStep, RunResult, Trace
@@ -71,6 +81,10 @@ NOISE_SIGMAS = 3.0
 FALSE_STOP_TOLERANCE_M = 0.02
 OBSTACLE_REASONS = frozenset(("path", "front", "side_left", "side_right"))
 ARC_STEP_M = 0.02  # the stopping path's poses, measured against the walls
+# A way on: this far along one of these arcs (fractions of the steering range's ends), either
+# way. A metre is more than a recovery's first move needs and less than any drawn feature.
+WAY_ON_M = 1.0
+WAY_ON_ARCS = (-1.0, -0.5, 0.0, 0.5, 1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,8 +110,10 @@ class ProgressOutcome:
     parked_x_m: float
     parked_y_m: float
     parked_near: str
+    way_on: bool  # parked for good with a way on (False when not parked, or boxed in)
     end_reason: str
     stuck: bool
+    stuck_why: str
     safety_stops: int
     false_stops: int
     false_stop: bool
@@ -112,8 +128,18 @@ def stop_starts(stop: np.ndarray) -> np.ndarray:
 
 
 def reason_key(reason: str) -> str:
-    """A stop reason's key: its text before a colon (`no_wall: searched 3.01 m` -> no_wall)."""
-    return reason.split(":", 1)[0].strip()
+    """A stop reason's key: its leading word (`no_wall: searched 3.01 m` -> no_wall,
+    `stuck (3 attempts)` -> stuck)."""
+    match = re.match(r"\s*([A-Za-z_]*)", reason)
+    return match.group(1) if match else ""
+
+
+def stuck_why(reason: str) -> str | None:
+    """What a `stuck` reason says after `stuck` (its colon dropped); None if not `stuck`."""
+    text = reason.strip()
+    if not text.startswith("stuck"):
+        return None
+    return text.removeprefix("stuck").lstrip(" :-").strip()
 
 
 @lru_cache(maxsize=4)
@@ -156,13 +182,37 @@ class _Watched(LockStep):
         return super().record(now, cmd)
 
 
+def arc_path(box: Footprint, pose: tuple[float, float, float], steering_rad: float,
+             distance_m: float) -> np.ndarray:
+    """(n, 3) the lidar's poses in the world every ARC_STEP_M or less along the arc of
+    `steering_rad` from `pose`, `distance_m` (negative: backward)."""
+    x, y, h = pose
+    poses = []
+    n = max(2, math.ceil(abs(distance_m) / ARC_STEP_M) + 1)
+    for d in np.linspace(0.0, distance_m, n):
+        ax, ay, turn = pose_after_arc(box, steering_rad, float(d))
+        poses.append((x + ax * math.cos(h) - ay * math.sin(h),
+                      y + ax * math.sin(h) + ay * math.cos(h), h + turn))
+    return np.array(poses)
+
+
+def path_clearance_m(world: World, box: Footprint, path: np.ndarray) -> float:
+    """The least clearance of `box` at the poses of `path` to the world's walls."""
+    gaps = world.clearances(path, (-box.rear_m, box.front_m), box.half_width_m,
+                            np.empty((len(path), 0, 2)), np.empty((len(path), 0), dtype=bool))
+    return float(gaps.min())
+
+
+def _noise_clear_m(range_noise_m: float) -> float:
+    return NOISE_SIGMAS * range_noise_m + FALSE_STOP_TOLERANCE_M
+
+
 def false_stop_times(trace: Trace, asked: np.ndarray, world: World, config: Config,
                      range_noise_m: float) -> list[float]:
     """When the run's obstacle stops began where, by the truth, nothing was in the way of
     the path asked for; `asked` is (rows, 2): each scan's desired speed and steering."""
     box = gate_footprint(config)  # the car's rectangle and the gate's cushions
-    span = (-box.rear_m, box.front_m)
-    clear_m = NOISE_SIGMAS * range_noise_m + FALSE_STOP_TOLERANCE_M
+    clear_m = _noise_clear_m(range_noise_m)
     out = []
     for i in stop_starts(trace.stop):
         if reason_key(str(trace.reason[i])) not in OBSTACLE_REASONS:
@@ -172,18 +222,21 @@ def false_stop_times(trace: Trace, asked: np.ndarray, world: World, config: Conf
         speed = max(abs(float(trace.speed_mps[i])), float(asked[i, 0]),
                     float(trace.command_speed_mps[i - 1]) if i > 0 else 0.0)
         reach = stopping_distance_m(speed, config.safety)
-        x, y, h = float(trace.x_m[i]), float(trace.y_m[i]), float(trace.heading_rad[i])
-        poses = []
-        for d in np.linspace(0.0, reach, max(2, math.ceil(reach / ARC_STEP_M) + 1)):
-            ax, ay, turn = pose_after_arc(box, float(asked[i, 1]), d)
-            poses.append((x + ax * math.cos(h) - ay * math.sin(h),
-                          y + ax * math.sin(h) + ay * math.cos(h), h + turn))
-        path = np.array(poses)
-        gaps = world.clearances(path, span, box.half_width_m,
-                                np.empty((len(path), 0, 2)), np.empty((len(path), 0), dtype=bool))
-        if float(gaps.min()) > clear_m:
+        pose = (float(trace.x_m[i]), float(trace.y_m[i]), float(trace.heading_rad[i]))
+        if path_clearance_m(world, box, arc_path(box, pose, float(asked[i, 1]), reach)) > clear_m:
             out.append(round(float(trace.time_s[i]), 3))
     return out
+
+
+def way_on(pose: tuple[float, float, float], world: World, config: Config,
+           range_noise_m: float) -> bool:
+    """Whether, by the truth, the car's bare rectangle could move WAY_ON_M from `pose` along
+    one of WAY_ON_ARCS, forward or backward, farther from every wall than the noise allows."""
+    box = car_footprint(config)
+    clear_m = _noise_clear_m(range_noise_m)
+    lo, hi = steering_range_rad(config.actuation, math.radians(config.car.max_steering_deg))
+    return any(path_clearance_m(world, box, arc_path(box, pose, f * (hi if f > 0 else -lo), d))
+               > clear_m for f in WAY_ON_ARCS for d in (WAY_ON_M, -WAY_ON_M))
 
 
 def _nearest_feature(case: ProgressCase, x: float, y: float) -> str:
@@ -199,6 +252,14 @@ def run_progress_case(case: ProgressCase, base: Mapping[str, Any]) -> ProgressOu
     config = scenario.config(base)
     watched = _Watched(scenario, config)
     result = watched.run()
+    return judge_run(case, result, np.array(watched.asked).reshape(-1, 2),
+                     _map(case.table["map"])[1], config, scenario.sim.range_noise_m)
+
+
+def judge_run(case: ProgressCase, result: RunResult, asked: np.ndarray, world: World,
+              config: Config, range_noise_m: float) -> ProgressOutcome:
+    """Judge a run of `case`: its result, what the gate was asked each scan ((rows, 2):
+    speed, steering), the world's truth, the run's config and range noise."""
     trace = result.trace
     still, first = _still(result)
     parked = still >= PARKED_FOR_GOOD_S
@@ -206,9 +267,10 @@ def run_progress_case(case: ProgressCase, base: Mapping[str, Any]) -> ProgressOu
     py = float(trace.y_m[first]) if parked else math.nan
     rising = stop_starts(trace.stop)
     reasons = Counter(reason_key(str(trace.reason[i])) for i in rising)
-    false = (false_stop_times(trace, np.array(watched.asked), _map(case.table["map"])[1],
-                              config, scenario.sim.range_noise_m) if rising.size else [])
+    false = (false_stop_times(trace, asked, world, config, range_noise_m)
+             if rising.size else [])
     end = str(trace.reason[-1]) if trace.reason.size else ""
+    why = stuck_why(end)
     cruise = case.speed_mps * case.duration_s
     return ProgressOutcome(
         index=case.index, kind=case.kind, speed_mps=case.speed_mps, side=case.side,
@@ -221,7 +283,9 @@ def run_progress_case(case: ProgressCase, base: Mapping[str, Any]) -> ProgressOu
         parked_at_s=round(float(trace.time_s[first]), 3) if parked else math.nan,
         parked_x_m=round(px, 3), parked_y_m=round(py, 3),
         parked_near=_nearest_feature(case, px, py) if parked else "",
-        end_reason=end, stuck=reason_key(end) == "stuck", safety_stops=result.safety_stops,
-        false_stops=len(false), false_stop=bool(false),
+        way_on=parked and way_on((px, py, float(trace.heading_rad[first])), world, config,
+                                 range_noise_m),
+        end_reason=end, stuck=why is not None, stuck_why=why or "",
+        safety_stops=result.safety_stops, false_stops=len(false), false_stop=bool(false),
         min_clearance_m=round(0.0 if result.collided else result.min_clearance_m, 4),
         stop_reasons=dict(sorted(reasons.items())), false_stop_times_s=tuple(false))

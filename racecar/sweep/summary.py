@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -103,6 +103,7 @@ def _progress_figures(runs: Sequence[ProgressOutcome]) -> dict[str, Any]:
     return {
         "collisions": sum(1 for o in runs if o.collided),
         "parked_for_good": len(parked),
+        "parked_with_a_way_on": sum(1 for o in parked if o.way_on),
         "stuck": sum(1 for o in runs if o.stuck),
         "runs_with_a_stop": sum(1 for o in runs if o.safety_stops),
         # All the runs' travel over all their cruise distance (and over their bounds).
@@ -112,6 +113,7 @@ def _progress_figures(runs: Sequence[ProgressOutcome]) -> dict[str, Any]:
         "parked_for_good_indices": [o.index for o in parked],
         "parked_by_reason": dict(Counter(reason_key(o.end_reason) for o in parked)),
         "parked_near": dict(Counter(o.parked_near or "-" for o in parked)),
+        "stuck_why": dict(Counter(o.stuck_why or "-" for o in runs if o.stuck)),
         "stops_by_reason": dict(sum((Counter(o.stop_reasons) for o in runs), Counter())),
         "by_kind": {kind: {"runs": len(of), "parked_for_good": sum(o.parked_for_good for o in of),
                            "collisions": sum(o.collided for o in of),
@@ -199,25 +201,32 @@ def format_table(outcomes: Sequence[Outcome]) -> str:
     head = ["kind", "speed m/s", "runs", "coll. prevent.", "coll. unprev.", "stops",
             "false/near-miss stops", "margin p5 m", "margin p50 m"]
     rows = []
-    for kind in KINDS:
-        for lo, hi in SPEED_BANDS:
+    for kind, lo, hi, band in _bands(outcomes, KINDS, SPEED_BANDS):
+        stops = [o for o in band if o.in_path and o.appeared and o.stopped]
+        margins = _percentiles(o.end_clearance_m for o in stops)
+        false = sum(1 for o in band if o.false_stop or (
+            kind == "obstacle" and o.safety_stops > 0 and not o.in_path))
+        rows.append([kind, f"{lo:.1f}-{min(hi, MAX_SPEED_MPS):.1f}", str(len(band)),
+                     str(sum(o.preventable for o in band)),
+                     str(sum(o.collided and not o.preventable for o in band)),
+                     str(len(stops)), str(false),
+                     "-" if margins["p5"] is None else f"{margins['p5']:.3f}",
+                     "-" if margins["p50"] is None else f"{margins['p50']:.3f}"])
+    return text_table(head, rows)
+
+
+def _bands(outcomes: Sequence[Any], kinds: Sequence[str], bands: Sequence[tuple[float, float]]
+           ) -> Iterator[tuple[str, float, float, list[Any]]]:
+    """Each kind's runs in each speed band [lo, hi) that has any, kinds then bands in order."""
+    for kind in kinds:
+        for lo, hi in bands:
             band = [o for o in outcomes if o.kind == kind and lo <= o.speed_mps < hi]
-            if not band:
-                continue
-            stops = [o for o in band if o.in_path and o.appeared and o.stopped]
-            margins = _percentiles(o.end_clearance_m for o in stops)
-            false = sum(1 for o in band if o.false_stop or (
-                kind == "obstacle" and o.safety_stops > 0 and not o.in_path))
-            rows.append([kind, f"{lo:.1f}-{min(hi, MAX_SPEED_MPS):.1f}", str(len(band)),
-                         str(sum(o.preventable for o in band)),
-                         str(sum(o.collided and not o.preventable for o in band)),
-                         str(len(stops)), str(false),
-                         "-" if margins["p5"] is None else f"{margins['p5']:.3f}",
-                         "-" if margins["p50"] is None else f"{margins['p50']:.3f}"])
-    return _table(head, rows)
+            if band:
+                yield kind, lo, hi, band
 
 
-def _table(head: list[str], rows: list[list[str]]) -> str:
+def text_table(head: list[str], rows: list[list[str]]) -> str:
+    """Columns right-aligned under a rule, for a terminal."""
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in [head, *rows]]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -229,21 +238,19 @@ def _share(value: float | None) -> str:
 
 
 def format_progress_table(outcomes: Sequence[ProgressOutcome]) -> str:
-    """Per world kind and speed band: runs, collisions, parked for good, stuck, false stops,
-    and the shares of the cruise distance and of the bound driven (median and least)."""
-    head = ["kind", "speed m/s", "runs", "collided", "parked", "stuck", "false stops",
+    """Per world kind and speed band: runs, collisions, parked for good (and of those, with a
+    way on), stuck, false stops, and the shares of the cruise distance and of the bound driven
+    (median and least)."""
+    head = ["kind", "speed m/s", "runs", "collided", "parked", "way on", "stuck", "false stops",
             "cruise p50", "cruise min", "bound p50"]
     rows = []
-    for kind in PROGRESS_KINDS:
-        for lo, hi in PROGRESS_BANDS:
-            band = [o for o in outcomes if o.kind == kind and lo <= o.speed_mps < hi]
-            if not band:
-                continue
-            cruise = _percentiles(o.cruise_share for o in band)
-            rows.append([kind, f"{lo:.0f}-{min(hi, SPEED_MPS[1]):.0f}", str(len(band)),
-                         str(sum(o.collided for o in band)),
-                         str(sum(o.parked_for_good for o in band)),
-                         str(sum(o.stuck for o in band)), str(sum(o.false_stop for o in band)),
-                         _share(cruise["p50"]), _share(cruise["min"]),
-                         _share(_percentiles(o.bound_share for o in band)["p50"])])
-    return _table(head, rows)
+    for kind, lo, hi, band in _bands(outcomes, PROGRESS_KINDS, PROGRESS_BANDS):
+        cruise = _percentiles(o.cruise_share for o in band)
+        rows.append([kind, f"{lo:.0f}-{min(hi, SPEED_MPS[1]):.0f}", str(len(band)),
+                     str(sum(o.collided for o in band)),
+                     str(sum(o.parked_for_good for o in band)),
+                     str(sum(o.parked_for_good and o.way_on for o in band)),
+                     str(sum(o.stuck for o in band)), str(sum(o.false_stop for o in band)),
+                     _share(cruise["p50"]), _share(cruise["min"]),
+                     _share(_percentiles(o.bound_share for o in band)["p50"])])
+    return text_table(head, rows)

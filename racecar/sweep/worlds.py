@@ -163,7 +163,8 @@ class _Loop:
         reach = self.ROOM_REACH_M + 1.0
         self.canvas = _Canvas(-ax - reach, ax + reach, -ay - reach, ay + reach)
         self.canvas.box((-ax, ax, -ay, ay), False)
-        self.canvas.box((-(lx / 2 - w / 2), lx / 2 - w / 2, -(ly / 2 - w / 2), ly / 2 - w / 2), True)
+        bx, by = lx / 2 - w / 2, ly / 2 - w / 2  # the block's half sizes
+        self.canvas.box((-bx, bx, -by, by), True)
         # The deepest room behind an inner wall of a long side, rooms from both long sides
         # and three walls in the block's depth.
         self.inner_room_m = (ly - w - 3.0 * WALL_M) / 2.0
@@ -183,8 +184,9 @@ class _Loop:
         """The loop's centre line, counter-clockwise from the bottom-left corner."""
         hx, hy = self.lx / 2, self.ly / 2
         corners = np.array([(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)])
-        points = np.concatenate([np.linspace(a, b, max(2, math.ceil(np.hypot(*(b - a)) / 0.1)),
-                                             endpoint=False) for a, b in zip(corners[:-1], corners[1:])])
+        points = np.concatenate([
+            np.linspace(a, b, max(2, math.ceil(np.hypot(*(b - a)) / 0.1)), endpoint=False)
+            for a, b in zip(corners[:-1], corners[1:], strict=True)])
         half = np.full(len(points), self.width / 2)
         return Lane(points, half, half.copy())
 
