@@ -12,7 +12,7 @@ settings from here, so this one knows nothing of devices, control or tools.
 The names most code needs are re-exported here: `from racecar.config import Config, load_config`.
 """
 
-from racecar.config.keys import KeySpec, param, parse_section, schema
+from racecar.config.keys import KeySpec, Options, param, parse_section, schema
 from racecar.config.loading import (
                                     REMOVED_KEYS,
                                     REPO_CONFIG,
@@ -63,7 +63,7 @@ __all__ = [
     "SYSTEM_CONFIG",
     "ActuationConfig", "ActuationMode", "CalibrateConfig", "CarConfig", "Config", "ConfigError",
     "DaemonConfig", "DriveConfig", "DriveMode", "FitMethod", "FollowSide", "JoystickConfig",
-    "KeySpec", "LidarConfig", "LiveViewConfig", "LogConfig", "NoEcho", "PidConfig", "Preset",
+    "KeySpec", "LidarConfig", "Options", "LiveViewConfig", "LogConfig", "NoEcho", "PidConfig", "Preset",
     "SafetyConfig", "SafetyMethod", "SpeedConfig", "SpeedSource", "SteeringConfig",
     "SteeringLaw", "StoppingModel", "VescConfig", "WallFollowConfig", "default_config_path",
     "load_config", "load_file", "param", "parse_config", "parse_section", "preset_values",

@@ -26,6 +26,35 @@ from racecar.errors import ConfigError
 
 T = TypeVar("T")
 
+
+class Options(Mapping[str, Any]):
+    """A table passed through unchecked (a controller's own options): read-only, hashable,
+    equal to any mapping with the same items. Nested tables are `Options` too."""
+
+    __slots__ = ("_items",)
+
+    def __init__(self, table: Mapping[str, Any] | None = None) -> None:
+        self._items = {k: (Options(v) if isinstance(v, Mapping) else v)
+                       for k, v in (table or {}).items()}
+
+    def __getitem__(self, key: str) -> Any:
+        return self._items[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Mapping) and dict(self._items) == dict(other)
+
+    def __hash__(self) -> int:
+        return hash(repr(sorted(self._items.items(), key=lambda kv: kv[0])))
+
+    def __repr__(self) -> str:
+        return f"Options({self._items!r})"
+
 def param(default: Any, *, lo: float | None = None, hi: float | None = None,
           doc: str = "") -> Any:
     """Declare a config key: its default, inclusive numeric bounds and a description."""
@@ -56,6 +85,10 @@ def _is_section(tp: Any) -> bool:
 
 def _check_value(key: str, tp: Any, value: Any, lo: float | None, hi: float | None) -> Any:
     """Return `value` converted to `tp`, or raise ConfigError naming `key`."""
+    if tp is Options:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key} = {value!r}: must be a table")
+        return Options(value)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         choices = [m.value for m in tp]
         if value not in choices:

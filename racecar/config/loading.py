@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 
 from racecar.config.keys import parse_section
 from racecar.config.presets import preset_values
-from racecar.config.sections import Config
+from racecar.config.sections import Config, DriveMode
 from racecar.errors import ConfigError
 
 T = TypeVar("T")
@@ -60,6 +60,9 @@ def _check_cross_keys(config: Config) -> None:
         raise ConfigError("actuation.speed_to_erpm_gain: must not be 0")
     if config.actuation.steering_to_servo_gain == 0.0:
         raise ConfigError("actuation.steering_to_servo_gain: must not be 0")
+    if config.drive.mode is DriveMode.CONTROLLER and not config.drive.controller.strip():
+        raise ConfigError("drive.controller: must name a controller when drive.mode is "
+                          "'controller'")
 
 
 def parse_config(table: Mapping[str, Any]) -> Config:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
-from racecar.config.keys import param
+from racecar.config.keys import Options, param
 from racecar.config.presets import Preset
 from racecar.errors import ConfigError
 
@@ -60,6 +60,7 @@ class VescConfig:
 class DriveMode(str, enum.Enum):
     WALL_FOLLOW = "wall_follow"  # the wall follower steers and sets the speed
     STRAIGHT = "straight"  # constant speed, steering zero: the seed's safety experiments
+    CONTROLLER = "controller"  # drive.controller's wish (racecar.control.controller)
 
 
 class FollowSide(str, enum.Enum):
@@ -108,12 +109,20 @@ class ActuationMode(str, enum.Enum):
 class DriveConfig:
     """What the car is asked to do: the task, not the controller (no preset touches these)."""
 
-    mode: DriveMode = param(DriveMode.WALL_FOLLOW, doc="wall_follow, or straight at speed_mps")
+    mode: DriveMode = param(DriveMode.WALL_FOLLOW,
+                            doc="wall_follow, straight at speed_mps, or controller")
     side: FollowSide = param(FollowSide.LEFT, doc="the wall to follow")
     speed_mps: float = param(1.0, lo=0.0, hi=5.0,
                              doc="cruise speed (the pipeline never backs up on its own)")
     desired_distance_m: float = param(0.5, lo=0.1, hi=3.0,
                                       doc="distance from the lidar to the wall to hold")
+    # mode = "controller" (racecar.control.controller): whose wish, how long it may take.
+    controller: str = param("", doc="controller: 'pkg.module:Name', 'path/file.py:Name' or "
+                                    "an entry point of racecar.controllers")
+    controller_budget_ms: float = param(5.0, lo=0.1, hi=1000.0,
+                                        doc="controller: longest step; over it the car stops")
+    controller_options: Options = param(Options(), doc="controller: its own table, passed "
+                                                       "through unchecked")
 
 
 @dataclass(frozen=True, slots=True)

@@ -30,6 +30,9 @@ class StopReason(str, enum.Enum):
     DETECTION_RANGE = "detection_range"
     NO_WALL = "no_wall"  # no wall fitted, and (best) none found again over wall_follow.lost_wall_m
     BAD_COMMAND = "bad_command"  # a desired command with a non-finite speed or steering
+    # drive.controller raised, overran its budget or never answered: the reason goes on
+    # "controller NAME: what happened" (racecar.control.controller.failure_reason).
+    CONTROLLER = "controller"
 
 
 @dataclass(frozen=True, slots=True)

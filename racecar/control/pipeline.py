@@ -18,6 +18,7 @@ from drivers.types import Scan, Telemetry
 from racecar.config import Config, DriveMode
 from racecar.control.actuation import measured_speed_mps, steering_range_rad
 from racecar.control.command import DriveCommand
+from racecar.control.controller import StepRunner, controller_step
 from racecar.control.gate import Gate, GateVerdict
 from racecar.control.geometry import ScanPoints
 from racecar.control.wall_fit import WallEstimate
@@ -27,13 +28,17 @@ from racecar.control.wall_follower import WallFollower
 class Pipeline:
     """`step()` once per scan; `desired`, `wall` and `verdict` describe the last step."""
 
-    def __init__(self, config: Config) -> None:
+    def __init__(self, config: Config, runner: StepRunner | None = None) -> None:
         self.config = config
         self.steering_range = steering_range_rad(config.actuation,
                                                  math.radians(config.car.max_steering_deg))
         self._points = ScanPoints()
         self._follower = WallFollower(config, self.steering_range)
         self._gate = Gate(config, self.steering_range)
+        # mode "controller": drive.controller's wish in the follower's place (`runner` calls
+        # its step: the daemon's has a thread of its own, racecar.control.controller).
+        self._controller = controller_step(config, self.steering_range, self._points,
+                                           lambda: self._gate.holding, runner)
         self.desired = DriveCommand(0.0, 0.0)
 
     @property
@@ -74,6 +79,8 @@ class Pipeline:
 
     def _mode_command(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand:
         drive = self.config.drive
+        if self._controller is not None:  # the controller's wish, where the follower's goes
+            return self._controller.step(scan, telemetry, now_s)
         if drive.mode is DriveMode.STRAIGHT:
             return DriveCommand(drive.speed_mps, 0.0)
         # The follower schedules its steering on the speed the VESC measures, while that is fresh.

@@ -33,7 +33,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Self
 
 import numpy as np
@@ -153,6 +153,8 @@ def _json_value(value: Any) -> Any:
         return value.value
     if isinstance(value, tuple):
         return [_json_value(v) for v in value]
+    if isinstance(value, Mapping):  # a controller's options
+        return {k: _json_value(v) for k, v in value.items()}
     if isinstance(value, float):
         return _finite(value)
     return value

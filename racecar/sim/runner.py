@@ -38,6 +38,7 @@ from drivers.hokuyo_models import MODELS
 from drivers.types import Telemetry
 from racecar.config import Config, DriveMode, FollowSide
 from racecar.control.command import DriveCommand
+from racecar.control.controller import InlineRunner
 from racecar.control.pipeline import Pipeline
 from racecar.logs.recorder import LogConfig, Recorder
 from racecar.sim.lidar import SimLidar
@@ -145,7 +146,8 @@ class Simulation:
         self.true_actuation = scenario.vehicle.true_actuation(config.actuation)
         self.world = World(scenario.walls, scenario.obstacles, scenario.wall_reflectances,
                            () if scenario.map is None else scenario.map.walls)
-        self.following = config.drive.mode is DriveMode.WALL_FOLLOW
+        # A controller is scored on drive.side's wall too (the seed's score, as the follower).
+        self.following = config.drive.mode in (DriveMode.WALL_FOLLOW, DriveMode.CONTROLLER)
         self._side = 1.0 if config.drive.side is FollowSide.LEFT else -1.0
         self._rows: list[tuple[float, ...]] = []
         self.collided = False
@@ -252,7 +254,9 @@ class LockStep(Simulation):
 
     def __init__(self, scenario: Scenario, config: Config, recorder: Recorder | None = None) -> None:
         super().__init__(scenario, config)
-        self.pipeline = Pipeline(config)
+        # Lock-step: a controller's budget is its thread's CPU time, which no other process on
+        # the machine can eat into (the car's daemon times it on the wall clock).
+        self.pipeline = Pipeline(config, InlineRunner(time.thread_time))
         self._recorder = recorder
 
     def run(self) -> RunResult:
