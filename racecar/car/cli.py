@@ -17,6 +17,7 @@ from drivers import port_lock
 from racecar.car.daemon import Daemon
 from racecar.car.lock import car_lock
 from racecar.config import Config, default_config_path, load_config
+from racecar.control.pipeline import Pipeline
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, ConfigError
 
 _LOGGER = logging.getLogger("racecar")
@@ -33,6 +34,7 @@ def run(args: Any) -> int:
     path = args.config or default_config_path()
     try:
         config = load_config(path) if path is not None else Config()
+        Pipeline(config)  # mode "controller": the controller loads and takes its options
     except ConfigError as err:
         _LOGGER.error("config: %s", err)
         return EXIT_CONFIG

@@ -49,6 +49,7 @@ from drivers.types import Scan, Telemetry
 from drivers.vesc_link import LinkState as VescState
 from drivers.vesc_link import VescLink
 from racecar.car import joystick
+from racecar.car.controller_thread import ThreadedRunner
 from racecar.car.journal import Journal
 from racecar.car.joystick import DeadMan, Decision, JoystickReader, Mode
 from racecar.car.lock import device_ports
@@ -60,6 +61,7 @@ from racecar.car.timers import TickTimer
 from racecar.config import Config, load_config
 from racecar.control.actuation import measured_speed_mps
 from racecar.control.command import DriveCommand
+from racecar.control.controller import reload_controller
 from racecar.control.pipeline import Pipeline
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
 
@@ -86,7 +88,9 @@ class Daemon:
         self._hand: Decision | None = None  # what the joystick allowed at the last step
         self._sinks = Sinks()
         self._supervisor = Supervisor(config.daemon, _UNKNOWN_SCAN_PERIOD_S)
-        self._pipeline = Pipeline(config)
+        # mode "controller": its steps on a worker thread, abandoned past the budget.
+        self._runner = ThreadedRunner()
+        self._pipeline = Pipeline(config, self._runner)
         self._telemetry: Telemetry | None = None
         self._pending: Scan | None = None
         self._lidar: Hokuyo | None = None
@@ -224,6 +228,8 @@ class Daemon:
         self._notify.reloading()
         try:
             new = load_config(self._config_path)
+            reload_controller(new.drive.controller)  # an edited controller's code, read again
+            pipeline = Pipeline(new, self._runner)
         except ConfigError as err:
             _LOGGER.error("reload rejected, running config kept: %s", err)
             self._notify.reloaded(f"reload rejected: {err}")
@@ -234,7 +240,7 @@ class Daemon:
         # Swapped between two scans (this runs in the loop, as scans do), and whole.
         self._supervisor = Supervisor(new.daemon, self._supervisor_period(),
                                       "config reloaded: re-arming on healthy scans")
-        self._pipeline = Pipeline(new)
+        self._pipeline = pipeline
         loop = asyncio.get_running_loop()
         if new.vesc != old.vesc or new.actuation != old.actuation:
             loop.create_task(self._restart("vesc", self._start_vesc))
@@ -331,7 +337,8 @@ class Daemon:
         hand = self._directed_over(held_by_hand)
         if verdict.may_drive and (not was_armed or self._hand is None
                                   or hand.mode is not self._hand.mode):
-            self._pipeline = Pipeline(self._config)  # start clean: no integral from before
+            # Start clean: no integral from before (a controller is built anew).
+            self._pipeline = Pipeline(self._config, self._runner)
         self._hand = hand
         held = _why_held(verdict, hand)
         if held is not None:

@@ -26,6 +26,7 @@ from typing import Any
 
 from racecar.config import default_config_path, load_config
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.sim.scenario import with_controller
 
 DEFAULT_PLOT_DIR = Path("sim-out")
 
@@ -50,6 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="config file the scenario's sections are merged over")
     parser.add_argument("--preset", choices=["seed", "best", "custom"],
                         help="override the config's preset (one scenario; the suite runs both)")
+    parser.add_argument("--controller", metavar="SPEC",
+                        help="drive with this controller in every run: 'pkg.module:Name', "
+                             "'path/file.py:Name' or an entry point name (docs/controller.md)")
     parser.add_argument("--trials", type=int, default=5, metavar="N",
                         help="suite: noise seeds per row of Tables II and III (default 5)")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
@@ -69,6 +73,9 @@ def _base_config(path: Path | None) -> tuple[dict[str, Any], str]:
 def run(args: argparse.Namespace) -> int:
     try:
         base, source = _base_config(args.config)
+        base = with_controller(base, args.controller)
+        if args.controller:
+            source += f", --controller {args.controller}"
         if args.suite:
             if args.scenario is not None:
                 raise ConfigError("give a scenario file or --suite, not both")

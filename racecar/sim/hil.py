@@ -376,7 +376,7 @@ async def run_hil(scenario: Scenario, base_config: Mapping[str, Any] | None = No
     With `record_dir`, the daemon records the run there itself (its `[log]` section), as it
     would on the car: scans, telemetry, commands and verdicts, but no truth.
     """
-    table = merge_tables(base_config or {}, scenario.config_overrides)
+    table = scenario.table(base_config)
     if record_dir is not None:
         table = merge_tables(table, {"log": {"enabled": True,
                                              "folder": str(Path(record_dir).resolve())}})

@@ -146,7 +146,28 @@ class Scenario:
 
     def config(self, base: Mapping[str, Any] | None = None) -> Config:
         """The run's `Config`: `base` (config.toml's table), this scenario's sections over it."""
-        return parse_config(merge_tables(base or {}, self.config_overrides))
+        return parse_config(self.table(base))
+
+    def table(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The run's config table: this scenario's sections over `base`. A base that drives
+        with a controller (`drive.mode = "controller"`, `--controller`) keeps it in the
+        driver's seat whatever mode the scenario names (its side, speed and distance apply)."""
+        table = merge_tables(base or {}, self.config_overrides)
+        drive = (base or {}).get("drive")
+        if isinstance(drive, Mapping) and drive.get("mode") == "controller":
+            table["drive"] = {**table["drive"], "mode": "controller"}
+        return table
+
+
+def with_controller(table: Mapping[str, Any], spec: str | None) -> dict[str, Any]:
+    """`table` driving with controller `spec` (`--controller`; a file's path made absolute, so
+    a daemon or a worker started elsewhere finds it); `table` itself for None."""
+    if not spec:
+        return dict(table)
+    module, sep, name = spec.rpartition(":")
+    if sep and module.endswith(".py"):
+        spec = f"{Path(module).expanduser().resolve()}:{name}"
+    return merge_tables(table, {"drive": {"mode": "controller", "controller": spec}})
 
 
 def merge_tables(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from typing import Any
 from racecar.config import Config, default_config_path, load_file, parse_config, to_toml
 from racecar.config.presets import Preset, preset_values
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.sim.scenario import with_controller
 from racecar.sweep.families import FAMILIES, Case, draw_cases
 from racecar.sweep.runner import SweepResult, config_table, run_sweep
 from racecar.sweep.summary import format_summary, format_table
@@ -51,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a config key, e.g. safety.straight_escape=false (a TOML value); "
                              "repeat for more")
+    parser.add_argument("--controller", metavar="SPEC",
+                        help="sweep this controller instead of the follower and the straight "
+                             "runs: 'pkg.module:Name', 'path/file.py:Name' or an entry point")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="worker processes (default 2; 1 runs in this process)")
     parser.add_argument("--cluster", metavar="ADDRESS",
@@ -90,16 +94,17 @@ def with_settings(table: dict[str, Any], items: Iterable[str]) -> dict[str, Any]
     return out
 
 
-def load_sweep_config(path: Path | None, preset: str | None,
-                      settings: Sequence[str]) -> tuple[Config, str]:
+def load_sweep_config(path: Path | None, preset: str | None, settings: Sequence[str],
+                      controller: str | None = None) -> tuple[Config, str]:
     """The config to sweep, validated, and where it came from (for the header)."""
     path = path or default_config_path()
     table: dict[str, Any] = load_file(path, dict) if path else {}
     if preset:
         table["preset"] = preset
-    config = parse_config(with_settings(table, settings))
+    config = parse_config(with_controller(with_settings(table, settings), controller))
     source = str(path) if path else "built-in defaults"
-    return config, source + "".join(f" --set {s}" for s in settings)
+    return config, (source + "".join(f" --set {s}" for s in settings)
+                    + (f" --controller {controller}" if controller else ""))
 
 
 def write_replays(cases: Iterable[Case], config: Config, folder: Path) -> list[str]:
@@ -141,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
         if args.count < 1 or args.workers < 1:
             raise ConfigError("--count and --workers must be at least 1")
         families = [f.strip() for f in args.families.split(",") if f.strip()]
-        config, source = load_sweep_config(args.config, args.preset, args.set)
+        config, source = load_sweep_config(args.config, args.preset, args.set,
+                                           args.controller)
         folder = args.out.parent / f"{args.out.stem}-replay" if args.out else DEFAULT_REPLAY_DIR
         if args.replay is not None:
             cases = draw_cases(args.count, args.seed, families)

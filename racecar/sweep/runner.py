@@ -60,6 +60,8 @@ def config_table(config: Config) -> dict[str, Any]:
                 out[f.name] = value.value
             elif isinstance(value, tuple):
                 out[f.name] = list(value)
+            elif isinstance(value, Mapping):  # a controller's options
+                out[f.name] = dict(value)
             else:
                 out[f.name] = value
         return out

@@ -30,6 +30,7 @@ from typing import Any
 
 from racecar.config import default_config_path, load_config
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.sim.scenario import with_controller
 from racecar.tune.space import load_space
 from racecar.tune.study import check_plotting, open_study, optimize, plot, report
 
@@ -48,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", metavar="NAME", help="study name (default: the space's stem)")
     parser.add_argument("--config", type=Path, metavar="PATH",
                         help="base config: the car and the task (default: the usual config)")
+    parser.add_argument("--controller", metavar="SPEC",
+                        help="tune this controller's runs ('pkg.module:Name', "
+                             "'path/file.py:Name' or an entry point); the space may name "
+                             "drive.controller_options keys")
     parser.add_argument("--plot", type=Path, metavar="DIR",
                         help="write the optimisation history and parameter importances to DIR")
 
@@ -64,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.trials < 0 or args.workers < 1:
             raise ConfigError("--trials must be at least 0 and --workers at least 1")
-        base = _base_table(args.config)
+        base = with_controller(_base_table(args.config), args.controller)
         space = load_space(args.space, base)
         jobs = tuning_jobs(space.suite_trials, space.suite_rows)
         if args.plot:
