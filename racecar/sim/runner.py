@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from drivers.hokuyo_models import MODELS
-from drivers.types import Telemetry
+from drivers.types import Scan, Telemetry
 from racecar.config import Config, DriveMode, FollowSide
 from racecar.control.command import DriveCommand
 from racecar.control.controller import InlineRunner
@@ -262,45 +262,68 @@ class LockStep(Simulation):
     def run(self) -> RunResult:
         started = time.perf_counter()
         sc = self.scenario
-        scan_period = self.lidar.params.scan_period_s
-        telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
-        telemetry: Telemetry | None = None
-        polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
-        rec = self._recorder
-        self.start()
-        if rec is not None:
-            rec.config(self.config, 0.0)
-        for n_scan in range(math.floor(sc.duration_s / scan_period + 1e-9) + 1):
-            now = n_scan * scan_period
-            before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
-            motion = self.advance(now)
-            if self.collided:
+        self.begin()
+        for n_scan in range(self.scans):
+            sensed = self.sense(n_scan)
+            if sensed is None:
                 break
-            # The pipeline only sees the latest poll, so only that one is synthesised: the true
-            # speed at its instant, read off this interval's samples.
-            last_poll = math.floor(now / telemetry_period + 1e-9)
-            if last_poll >= polls:
-                t_poll = last_poll * telemetry_period
-                speed = float(np.interp(t_poll, np.concatenate(([before[0]], motion.time_s)),
-                                        np.concatenate(([before[1]], motion.speed_mps))))
-                telemetry = self.telemetry(speed, t_poll)
-                polls = last_poll + 1
-                if rec is not None:
-                    rec.telemetry(telemetry)
-            scan = self.lidar.scan(self.pose, self.world, now)
-            cmd = self.pipeline.step(scan, telemetry, now)
-            self.vehicle.command(wheel_command(cmd, self.config.actuation, self.true_actuation),
-                                 now + sc.sim.processing_delay_s)
-            wall = self.record(now, cmd)
-            if rec is not None:
-                p = self.pipeline
-                rec.scan(scan)
-                rec.command(cmd, p.verdict, p.wall, now, desired=p.desired,
-                            latency_s=sc.sim.processing_delay_s)
-                rec.truth(now, self.pose, self.vehicle.state.speed_mps, wall, self.clearance_m)
+            now, scan, telemetry = sensed
+            self.act(now, scan, self.pipeline.step(scan, telemetry, now))
         if not self.collided:
             self.advance(sc.duration_s)
         return self.result(time.perf_counter() - started)
+
+    # One scan's steps, in order, for `run` and for the Gymnasium environment
+    # (`racecar.sim.gym_env`): `begin()` once, then per scan `sense(n)` and `act(...)`.
+
+    @property
+    def scans(self) -> int:
+        """How many scans the scenario's duration holds (the first at time 0)."""
+        return math.floor(self.scenario.duration_s / self.lidar.params.scan_period_s + 1e-9) + 1
+
+    def begin(self) -> None:
+        self._telemetry: Telemetry | None = None
+        self._polls = 0  # telemetry polls taken so far, at multiples of the telemetry period
+        self.start()
+        if self._recorder is not None:
+            self._recorder.config(self.config, 0.0)
+
+    def sense(self, n_scan: int) -> tuple[float, Scan, Telemetry | None] | None:
+        """Move everything on to scan `n_scan`'s time; its time, scan and the latest
+        telemetry, or None when the car collided on the way."""
+        now = n_scan * self.lidar.params.scan_period_s
+        telemetry_period = 1.0 / self.config.vesc.telemetry_rate_hz
+        before = (self.vehicle.time_s, self.vehicle.state.speed_mps)
+        motion = self.advance(now)
+        if self.collided:
+            return None
+        # The pipeline only sees the latest poll, so only that one is synthesised: the true
+        # speed at its instant, read off this interval's samples.
+        last_poll = math.floor(now / telemetry_period + 1e-9)
+        if last_poll >= self._polls:
+            t_poll = last_poll * telemetry_period
+            speed = float(np.interp(t_poll, np.concatenate(([before[0]], motion.time_s)),
+                                    np.concatenate(([before[1]], motion.speed_mps))))
+            self._telemetry = self.telemetry(speed, t_poll)
+            self._polls = last_poll + 1
+            if self._recorder is not None:
+                self._recorder.telemetry(self._telemetry)
+        return now, self.lidar.scan(self.pose, self.world, now), self._telemetry
+
+    def act(self, now: float, scan: Scan, cmd: DriveCommand) -> float:
+        """Issue `cmd`, the answer to the scan at `now`; returns the trace row's wall distance."""
+        sc = self.scenario
+        self.vehicle.command(wheel_command(cmd, self.config.actuation, self.true_actuation),
+                             now + sc.sim.processing_delay_s)
+        wall = self.record(now, cmd)
+        rec = self._recorder
+        if rec is not None:
+            p = self.pipeline
+            rec.scan(scan)
+            rec.command(cmd, p.verdict, p.wall, now, desired=p.desired,
+                        latency_s=sc.sim.processing_delay_s)
+            rec.truth(now, self.pose, self.vehicle.state.speed_mps, wall, self.clearance_m)
+        return wall
 
 
 def run_scenario(scenario: Scenario, base_config: Mapping[str, Any] | None = None,
