@@ -64,6 +64,7 @@ def random_collisions(shield: bool, steps: int) -> tuple[int, int]:
     return collisions, episodes
 
 
+@pytest.mark.timeout(240)  # 10 000 steps: 22 s on this idle machine, more when it is shared
 def test_a_random_policy_never_collides_with_the_shield_and_does_without() -> None:
     shielded, episodes = random_collisions(True, 10_000)
     bare, bare_episodes = random_collisions(False, 2_000)

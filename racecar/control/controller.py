@@ -196,6 +196,15 @@ def load_controller(name: str) -> type:
                               f"{ENTRY_POINT_GROUP} (installed: {', '.join(known) or 'none'})")
         name = found[0].value
     module_name, _, attr = name.rpartition(":")
+    cls = import_attr(module_name, attr, where)
+    if not isinstance(cls, type) or not callable(getattr(cls, "step", None)):
+        raise ConfigError(f"{where}: {module_name} has no class {attr!r} with a step() method")
+    return cls
+
+
+def import_attr(module_name: str, attr: str, where: str) -> Any:
+    """`attr` of module `module_name` ("pkg.module" or "path/file.py"), None if it has none;
+    a module that cannot be imported is a ConfigError starting with `where`."""
     try:
         module = (_file_module(Path(module_name)) if module_name.endswith(".py")
                   else importlib.import_module(module_name))
@@ -204,10 +213,7 @@ def load_controller(name: str) -> type:
     except Exception as err:  # noqa: BLE001 - importing the user's code runs it
         raise ConfigError(f"{where}: cannot import {module_name}: "
                           f"{type(err).__name__}: {err}") from None
-    cls = getattr(module, attr, None)
-    if not isinstance(cls, type) or not callable(getattr(cls, "step", None)):
-        raise ConfigError(f"{where}: {module_name} has no class {attr!r} with a step() method")
-    return cls
+    return getattr(module, attr, None)
 
 
 def _file_module(path: Path) -> ModuleType:

@@ -12,9 +12,7 @@ the gate judges it as it judges any controller's. No I/O.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,7 +21,7 @@ from drivers.types import Scan, Telemetry
 from racecar.config import Config
 from racecar.control.actuation import measured_speed_mps
 from racecar.control.command import DriveCommand
-from racecar.control.controller import ControllerContext, _file_module
+from racecar.control.controller import ControllerContext, import_attr
 from racecar.errors import ConfigError
 
 
@@ -48,14 +46,7 @@ def load_policy(spec: str) -> Callable[[dict[str, np.ndarray]], Any]:
     where = f"drive.controller_options.policy = {spec!r}"
     if not sep:
         raise ConfigError(f"{where}: must be 'pkg.module:function' or 'file.py:function'")
-    try:
-        module = (_file_module(Path(module_name)) if module_name.endswith(".py")
-                  else importlib.import_module(module_name))
-    except ConfigError:
-        raise
-    except Exception as err:  # noqa: BLE001 - importing the user's code runs it
-        raise ConfigError(f"{where}: cannot import: {type(err).__name__}: {err}") from None
-    policy = getattr(module, attr, None)
+    policy = import_attr(module_name, attr, where)
     if not callable(policy):
         raise ConfigError(f"{where}: {module_name} has no callable {attr!r}")
     return policy
