@@ -256,7 +256,8 @@ class LockStep(Simulation):
         super().__init__(scenario, config)
         # Lock-step: a controller's budget is its thread's CPU time, which no other process on
         # the machine can eat into (the car's daemon times it on the wall clock).
-        self.pipeline = Pipeline(config, InlineRunner(time.thread_time))
+        self.pipeline = (Pipeline(config, InlineRunner(time.thread_time))
+                         if config.drive.mode is DriveMode.CONTROLLER else Pipeline(config))
         self._recorder = recorder
 
     def run(self) -> RunResult:
