@@ -36,6 +36,7 @@ from typing import Any
 from racecar.config import Config, default_config_path, load_file, parse_config, to_toml
 from racecar.config.presets import Preset, preset_values
 from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.sim.scenario import with_controller
 from racecar.sweep.families import FAMILIES
 from racecar.sweep.lanes import PublishedMap, find_maps
 from racecar.sweep.progress import PROGRESS
@@ -64,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a config key, e.g. safety.straight_escape=false (a TOML value); "
                              "repeat for more")
+    parser.add_argument("--controller", metavar="SPEC",
+                        help="sweep this controller instead of the follower and the straight "
+                             "runs: 'pkg.module:Name', 'path/file.py:Name' or an entry point")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="worker processes (default 2; 1 runs in this process)")
     parser.add_argument("--cluster", metavar="ADDRESS",
@@ -103,16 +107,17 @@ def with_settings(table: dict[str, Any], items: Iterable[str]) -> dict[str, Any]
     return out
 
 
-def load_sweep_config(path: Path | None, preset: str | None,
-                      settings: Sequence[str]) -> tuple[Config, str]:
+def load_sweep_config(path: Path | None, preset: str | None, settings: Sequence[str],
+                      controller: str | None = None) -> tuple[Config, str]:
     """The config to sweep, validated, and where it came from (for the header)."""
     path = path or default_config_path()
     table: dict[str, Any] = load_file(path, dict) if path else {}
     if preset:
         table["preset"] = preset
-    config = parse_config(with_settings(table, settings))
+    config = parse_config(with_controller(with_settings(table, settings), controller))
     source = str(path) if path else "built-in defaults"
-    return config, source + "".join(f" --set {s}" for s in settings)
+    return config, (source + "".join(f" --set {s}" for s in settings)
+                    + (f" --controller {controller}" if controller else ""))
 
 
 def write_replays(cases: Iterable[AnyCase], config: Config, folder: Path) -> list[str]:
@@ -167,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
         if args.count < 1 or args.workers < 1:
             raise ConfigError("--count and --workers must be at least 1")
         families = [f.strip() for f in args.families.split(",") if f.strip()]
-        config, source = load_sweep_config(args.config, args.preset, args.set)
+        config, source = load_sweep_config(args.config, args.preset, args.set,
+                                           args.controller)
         folder = args.out.parent / f"{args.out.stem}-replay" if args.out else DEFAULT_REPLAY_DIR
         worlds = (args.out.parent / f"{args.out.stem}-worlds" if args.out
                   else DEFAULT_REPLAY_DIR / "worlds")
