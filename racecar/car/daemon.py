@@ -48,6 +48,7 @@ from drivers.hokuyo import LinkState as LidarState
 from drivers.types import Scan, Telemetry
 from drivers.vesc_link import LinkState as VescState
 from drivers.vesc_link import VescLink
+from racecar import __version__
 from racecar.car import joystick
 from racecar.car.journal import Journal
 from racecar.car.joystick import DeadMan, Decision, JoystickReader, Mode
@@ -119,9 +120,9 @@ class Daemon:
         # Everything built so far lives as long as the process: keep it out of the collector's
         # full passes, which would otherwise walk it and stall the control loop.
         gc.freeze()
-        _LOGGER.info("started: lidar %s, vesc %s, preset %s, mode %s", self._config.lidar.port,
-                     self._config.vesc.port, self._config.preset.value,
-                     self._config.drive.mode.value)
+        _LOGGER.info("started: lidar %s, vesc %s, preset %s, mode %s; racecar %s",
+                     self._config.lidar.port, self._config.vesc.port, self._config.preset.value,
+                     self._config.drive.mode.value, __version__)
         self._tick()
         try:
             code = await self._done

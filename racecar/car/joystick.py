@@ -31,7 +31,7 @@ from typing import Any, Protocol
 
 from racecar.config import ABS_RX, ABS_Y, BTN_TL, BTN_TR, JoystickConfig  # noqa: F401 (re-exported)
 from racecar.control.command import DriveCommand
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 
 _LOGGER = logging.getLogger(__name__)
 
@@ -195,7 +195,7 @@ def open_evdev(path: str) -> InputSource:
         import evdev
     except ImportError as err:  # pragma: no cover - depends on the install
         raise ConfigError("joystick.enabled: needs the evdev package "
-                          "(pip install 'racecar[joystick]')") from err
+                          f"({install_hint('joystick')})") from err
     device: InputSource = evdev.InputDevice(path)
     return device
 

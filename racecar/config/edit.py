@@ -22,18 +22,27 @@ import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from racecar.config.loading import load_config
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
+
+
+def tomlkit_module() -> ModuleType:
+    """tomlkit, or a ConfigError saying how to install it: a caller about to spend minutes on
+    values it will write (`racecar calibrate --write`) asks first."""
+    try:
+        import tomlkit
+    except ImportError:
+        raise ConfigError(f"writing the config needs tomlkit: {install_hint('calibrate')}") \
+            from None
+    return tomlkit
 
 
 def edited_text(text: str, values: Mapping[str, Any]) -> str:
     """`text` (a TOML document) with each dotted `section.key` set to its value."""
-    try:
-        import tomlkit
-    except ImportError:
-        raise ConfigError("writing the config needs tomlkit: pip install 'racecar[calibrate]'") from None
+    tomlkit = tomlkit_module()
     doc = tomlkit.parse(text)
     for dotted, value in values.items():
         section, key = dotted.split(".")

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from racecar.config import LiveViewConfig
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 from racecar.logs.channels import CHANNELS, SCHEMAS, RunChannels, encode_message
 
 if TYPE_CHECKING:
@@ -83,7 +83,7 @@ class LiveView(RunChannels):
             import foxglove
         except ImportError as err:
             raise ConfigError("live_view.enabled: the live view needs the foxglove-sdk package "
-                              "(pip install 'racecar[live]')") from err
+                              f"({install_hint('live')})") from err
         self._scan_period_s = 1.0 / config.scan_rate_hz
         self._next_scan_s = -math.inf
         self._last_config = None

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from racecar.config import LogConfig
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 from racecar.logs.channels import CHANNELS, SCHEMAS, RunChannels, encode, json_bytes
 
 _LOGGER = logging.getLogger(__name__)
@@ -74,7 +74,7 @@ class Recorder(RunChannels):
             import mcap.writer  # noqa: F401 - fail here, in the caller, not in the thread
         except ImportError as err:  # pragma: no cover - depends on the install
             raise ConfigError("log.enabled: recording needs the mcap package "
-                              "(pip install 'racecar[log]')") from err
+                              f"({install_hint('log')})") from err
         self._cfg = config
         self._folder = Path(config.folder)
         self._folder.mkdir(parents=True, exist_ok=True)

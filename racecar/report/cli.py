@@ -26,7 +26,7 @@ import json
 import sys
 from pathlib import Path
 
-from racecar.errors import EXIT_CONFIG, EXIT_OK
+from racecar.errors import EXIT_CONFIG, EXIT_OK, install_hint
 from racecar.report.drawing import plot_run
 from racecar.report.reading import Run, read_run, stops_text, summarise, table
 
@@ -45,14 +45,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         import mcap  # noqa: F401
     except ImportError:
-        print("racecar report: needs the mcap package (pip install 'racecar[log]')",
+        print(f"racecar report: needs the mcap package ({install_hint('log')})",
               file=sys.stderr)
         return EXIT_CONFIG
     if args.plot is not None:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            print("racecar report: --plot needs matplotlib (pip install 'racecar[plot]')",
+            print(f"racecar report: --plot needs matplotlib ({install_hint('plot')})",
                   file=sys.stderr)
             return EXIT_CONFIG
     from mcap.exceptions import McapError

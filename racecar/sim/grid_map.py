@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 
 # The YAML keys of a map_server map, and the defaults map_server gives the optional ones.
 _REQUIRED = ("image", "resolution", "origin")
@@ -94,7 +94,7 @@ def load_map(path: str, base: Path) -> GridMap:
         from PIL import Image
     except ImportError:
         raise ConfigError(f"{where}: maps need Pillow and PyYAML "
-                          "(pip install 'racecar[maps]')") from None
+                          f"({install_hint('maps')})") from None
     try:
         text = file.read_bytes()
         doc = yaml.safe_load(text.decode("utf-8"))

@@ -29,7 +29,7 @@ from itertools import repeat
 from typing import Any, TextIO
 
 from racecar.config import Config
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 from racecar.sweep.families import FAMILIES, Case, draw_cases
 from racecar.sweep.judge import Outcome, run_case
 from racecar.sweep.summary import row, summarize
@@ -96,7 +96,7 @@ def _on_cluster(chunks: list[list[Case]], base: Mapping[str, Any],
     try:
         from distributed import Client
     except ImportError:
-        raise ConfigError("--cluster needs Dask distributed: pip install 'racecar[cluster]'") \
+        raise ConfigError(f"--cluster needs Dask distributed: {install_hint('cluster')}") \
             from None
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S)

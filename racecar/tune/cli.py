@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from racecar.config import default_config_path, load_config
-from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError, install_hint
 from racecar.tune.space import load_space
 from racecar.tune.study import check_plotting, open_study, optimize, plot, report
 
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import optuna
     except ImportError:
-        print("racecar tune: needs Optuna (pip install 'racecar[tune]')", file=sys.stderr)
+        print(f"racecar tune: needs Optuna ({install_hint('tune')})", file=sys.stderr)
         return EXIT_CONFIG
     from racecar.tune.objective import tuning_jobs
 

@@ -14,7 +14,7 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
 from racecar.tune.space import (
     Dimension,
     Space,
@@ -145,7 +145,7 @@ def check_plotting() -> None:
     from racecar.sim import plots
 
     if not plots.available():
-        raise ConfigError("--plot needs matplotlib (pip install 'racecar[plot]')")
+        raise ConfigError(f"--plot needs matplotlib ({install_hint('plot')})")
 
 
 def plot(study: Any, folder: Path) -> list[Path]:
