@@ -14,6 +14,7 @@ import difflib
 import io
 import json
 import math
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,6 +117,20 @@ def test_a_lane_too_short_is_refused_before_moving() -> None:
     print(cal.outcome)
     assert cal.failed and cal.outcome.startswith("needs ") and "free ahead of the bumper" in cal.outcome
     assert "sees 3.79 m" in cal.outcome and sim.travel_m < 0.01 and cal.estimates() == []
+
+
+def test_a_wall_beyond_the_lidars_range_is_named_as_out_of_range() -> None:
+    """The lane's end wall 14 m ahead, past the 10 m to which a UST-10LX sees a white wall:
+    the beams straight ahead have no echo. The car never moves, and the outcome says that the
+    wall is out of range, not that there is none."""
+    far = merge_tables(LANE, {"walls": [{"points": [[-3.0, 0.8], [14.0, 0.8]]},
+                                        {"points": [[-3.0, -0.8], [14.0, -0.8]]},
+                                        {"points": [[14.0, -0.8], [14.0, 0.8]]}]})
+    cal, sim = calibrate_lockstep(parse_scenario(far), BASE)
+    print(cal.outcome)
+    assert cal.failed and cal.outcome.startswith("sees no wall ahead")
+    assert "beyond the lidar's range" in cal.outcome and "none seen" not in cal.outcome
+    assert sim.travel_m < 0.01 and cal.estimates() == []
 
 
 def test_steering_needs_a_wall_beside() -> None:
@@ -257,6 +272,25 @@ def test_only_rejects_an_unknown_part() -> None:
         code = main(["calibrate", "--only", "speed,yaw"])
     assert code == 2 and err.getvalue().count("\n") == 1
     assert "--only 'speed,yaw'" in err.getvalue()
+
+
+def test_write_without_tomlkit_is_refused_before_anything_runs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An install without the calibrate extra (tomlkit cannot be imported). Action: `racecar
+    calibrate --sim LANE --write`. Outcome: exit 2 at once with one line naming tomlkit and the
+    extra to install, no calibration run (no outcome printed), the config untouched."""
+    from racecar.errors import DISTRIBUTION
+
+    monkeypatch.setitem(sys.modules, "tomlkit", None)  # `import tomlkit` raises ImportError
+    config = tmp_path / "config.toml"
+    config.write_text((REPO / "config.toml").read_text())
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["calibrate", "--sim", str(LANE_PATH), "--config", str(config), "--write"])
+    print(err.getvalue())
+    assert code == 2 and err.getvalue().count("\n") == 1
+    assert "needs tomlkit" in err.getvalue() and f"{DISTRIBUTION}[calibrate]" in err.getvalue()
+    assert out.getvalue() == "" and config.read_text() == (REPO / "config.toml").read_text()
 
 
 def test_ctrl_c_ends_it_braked_with_what_was_measured(tmp_path: Path) -> None:

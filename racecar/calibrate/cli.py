@@ -98,6 +98,12 @@ def run(args: argparse.Namespace) -> int:
     if not 0.1 <= args.max_speed <= 5.0:
         print("racecar calibrate: --max-speed: must be between 0.1 and 5 m/s", file=sys.stderr)
         return EXIT_CONFIG
+    if args.write:
+        try:
+            config_edit.tomlkit_module()  # before the runs, not after them
+        except ConfigError as err:
+            print(f"racecar calibrate: --write: {err}", file=sys.stderr)
+            return EXIT_CONFIG
     if args.sim is not None:
         return _run_sim(args, phases)
     path = args.config or default_config_path()

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.types import Scan, Telemetry
+from drivers.types import Beam, Scan, Telemetry
 from racecar.calibrate.fits import gain_fit
 from racecar.calibrate.runs import (
     Estimate,
@@ -72,6 +72,7 @@ PLAN_DECEL_MPS2 = 3.0
 PLAN_DELAY_S = 0.1
 HEADING_GAIN = 1.0  # straight runs: steering (rad) per rad of heading error
 HEADING_LIMIT_RAD = 0.15  # the locks may leave the car turned by a few tenths of a radian
+AHEAD_CONE_RAD = math.radians(2.0)  # the beams "straight ahead" that say why no wall is seen
 # The loader's upper bound of car.max_steering_deg.
 WIDEST_STEERING_DEG = next(f.metadata["hi"] for f in dataclasses.fields(CarConfig)
                            if f.name == "max_steering_deg")
@@ -163,7 +164,7 @@ class Calibration:
                         telemetry.host_time_s if telemetry is not None else math.nan)
         speed = abs(erpm - self.config.actuation.speed_to_erpm_offset) / abs(self._gain())
         if self._state == "rest":
-            request = self._at_rest(view, speed, may_drive, now_s)
+            request = self._at_rest(scan, view, speed, may_drive, now_s)
         else:
             run = self.runs[-1]
             run.samples.append(sample)
@@ -175,7 +176,8 @@ class Calibration:
     def _gain(self) -> float:
         return self._erpm_gain if self._erpm_gain else self.config.actuation.speed_to_erpm_gain
 
-    def _at_rest(self, view: LaneView, speed: float, may_drive: bool, now_s: float) -> Request:
+    def _at_rest(self, scan: Scan, view: LaneView, speed: float, may_drive: bool,
+                 now_s: float) -> Request:
         resting = speed < REST_SPEED_MPS  # no telemetry (NaN): not known to be at rest
         if not resting or not may_drive:
             self._rest_since, self._rest_scans = None, 0
@@ -192,7 +194,7 @@ class Calibration:
         free = view.front_m - self.config.car.front_m
         need = self.needed_m(self._plan)
         if first:
-            problem = self._lane_problem(view, free, need)
+            problem = self._lane_problem(scan, view, free, need)
             if problem:
                 return self._end(problem, failed=True)
             self._heading0 = view.heading_rad
@@ -205,9 +207,16 @@ class Calibration:
         self._state = "accel"
         return self._drive(run, 0.0, view)
 
-    def _lane_problem(self, view: LaneView, free: float, need: float) -> str:
+    def _lane_problem(self, scan: Scan, view: LaneView, free: float, need: float) -> str:
         side = self.config.drive.side.value
         if not math.isfinite(view.front_m):
+            ahead = scan.beams[np.abs(scan.angles_rad) <= AHEAD_CONE_RAD]
+            if ahead.size and np.count_nonzero(ahead == Beam.NO_ECHO) > ahead.size / 2:
+                # Nothing echoes straight ahead: a wall may be there, beyond what the lidar sees.
+                return (f"sees no wall ahead: the beams straight ahead have no echo, so the wall "
+                        f"across the lane is beyond the lidar's range (it sees a light wall "
+                        f"farther than a dark one): move the car nearer to the wall, leaving "
+                        f"{need:.1f} m free ahead of the bumper")
             return (f"needs a straight lane with a wall ahead across it (within "
                     f"{FRONT_HALF_WIDTH_M:.1f} m either side of the car's path): none seen")
         if "steering" in self.phases and not math.isfinite(view.side_m):

@@ -420,7 +420,8 @@ class CalibrateConfig:
 class Config:
     """The whole config file."""
 
-    preset: Preset = param(Preset.BEST, doc="seed, best or custom (see racecar.config.presets)")
+    preset: Preset = param(Preset.BEST, doc="seed (the lab report's controller), best (ours) or "
+                                            "custom (the file's own values)")
     lidar: LidarConfig = field(default_factory=LidarConfig)
     vesc: VescConfig = field(default_factory=VescConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)

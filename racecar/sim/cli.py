@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from racecar.config import default_config_path, load_config
-from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError
+from racecar.errors import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, ConfigError, install_hint
 
 DEFAULT_PLOT_DIR = Path("sim-out")
 
@@ -113,8 +113,7 @@ def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int
                 else f"{factor:.0f}x real time")
         print(f"{result.name}  (config: {source}; {mode})")
         print(format_table(["result", "value"],
-                           [[k, "-" if v is None else str(v).lower()] for k, v in values.items()
-                            if k != "name"]))
+                           [[k, _shown(v)] for k, v in values.items() if k != "name"]))
     folder = args.plot or (None if args.scenario else DEFAULT_PLOT_DIR)
     if folder is not None:
         if plots.available():
@@ -122,10 +121,20 @@ def _run_one(args: argparse.Namespace, base: dict[str, Any], source: str) -> int
             path = plots.plot_run(result, folder / f"{stem}.png")
             print(f"plot: {path}", file=sys.stderr if args.json else sys.stdout)
         elif args.plot:
-            print("racecar sim: --plot needs matplotlib (pip install 'racecar[plot]')",
+            print(f"racecar sim: --plot needs matplotlib ({install_hint('plot')})",
                   file=sys.stderr)
             return EXIT_CONFIG
     return EXIT_OK
+
+
+def _shown(value: Any) -> str:
+    """A result's value as the table prints it: as JSON spells a flag or a missing value, and
+    every other value as it is (a map's path keeps its case)."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
 
 
 def _run_suite(args: argparse.Namespace, base: dict[str, Any], source: str) -> int:
@@ -133,7 +142,7 @@ def _run_suite(args: argparse.Namespace, base: dict[str, Any], source: str) -> i
     from racecar.sim.suite import format_suite, run_suite, suite_jobs
 
     if args.plot and not plots.available():
-        print("racecar sim: --plot needs matplotlib (pip install 'racecar[plot]')",
+        print(f"racecar sim: --plot needs matplotlib ({install_hint('plot')})",
               file=sys.stderr)
         return EXIT_CONFIG
     jobs = suite_jobs(args.trials)

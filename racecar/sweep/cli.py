@@ -1,6 +1,6 @@
 """Run the randomized safety sweep: random scenarios in the simulator, judged by the physics.
 
-    racecar sweep                        2600 runs of every family (the README's), seed 1
+    racecar sweep                        2600 runs of every family, seed 1
     racecar sweep --count 20000 --workers 2 --out runs.jsonl
     racecar sweep --cluster tcp://HOST:8786 --count 200000     on a Dask cluster
     racecar sweep --replay 167 1037      write those runs' scenarios, print how to replay them
@@ -34,7 +34,7 @@ from racecar.sweep.families import FAMILIES, Case, draw_cases
 from racecar.sweep.runner import SweepResult, config_table, run_sweep
 from racecar.sweep.summary import format_summary, format_table
 
-DEFAULT_COUNT = 2600  # the README's 2000 runs and its 600 open-space ones
+DEFAULT_COUNT = 2600  # the 2000 runs of the first sweeps and their 600 open-space ones
 DEFAULT_REPLAY_DIR = Path("sweep-out")
 SHOWN = 10  # replay commands printed per verdict; the rest are in the files
 
@@ -58,7 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(tcp://host:8786; needs the 'cluster' extra)")
     parser.add_argument("--out", type=Path, metavar="FILE", help="write one JSON line a run")
     parser.add_argument("--replay", type=int, nargs="+", metavar="INDEX",
-                        help="run nothing: write these runs' scenarios and print the commands")
+                        help=f"run nothing: write these runs' scenarios and the config into "
+                             f"./{DEFAULT_REPLAY_DIR}/ (beside --out FILE if given) and print "
+                             "the commands that replay them")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 
@@ -150,7 +152,10 @@ def run(args: argparse.Namespace) -> int:
             if missing:
                 raise ConfigError(f"--replay {missing[0]}: no such run in this sweep (give "
                                   "the sweep's --count, --seed and --families)")
-            print("\n".join(write_replays((by_index[i] for i in args.replay), config, folder)))
+            commands = write_replays((by_index[i] for i in args.replay), config, folder)
+            print(f"wrote {len(commands)} scenario{'s' if len(commands) != 1 else ''} and "
+                  f"config.toml into {folder}/")
+            print("\n".join(commands))
             return EXIT_OK
         result = _sweep(args, config, families)
     except ConfigError as err:
