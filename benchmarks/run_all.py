@@ -1,6 +1,9 @@
-"""Run the five benchmarks of issue 6 and print one table beside the goals (a few minutes).
+"""Run the five benchmarks of issue 6 and print one table beside the goals.
 
     .venv/bin/python benchmarks/run_all.py [--scans 2000] [--json FILE]
+
+It takes more than five minutes: the end-to-end part alone is six runs of `--scans` scans at
+40 Hz (the floor's and the daemon's, three rounds), 300 s of scans at the default 2000.
 
 1. e2e_latency.py   the daemon through real ptys: last scan byte -> first VESC command byte
 2. (the same run)   the daemon's CPU per scan, share of one core at 40 Hz, peak RSS
@@ -14,7 +17,8 @@ Each runs in its own process (a clean interpreter, and sim_speed patches the run
 with a JSON line, which this script reads. The table names the machine (`nproc`, the CPU model
 from /proc/cpuinfo, the load average at the start) and the date: on a shared machine the
 tail latencies depend on what else runs, so read them with the load beside them.
-Needs the `bench` extra (`.venv/bin/pip install -e '.[bench]'`) for hokuyolx.
+Needs the `bench` extra (`.venv/bin/pip install -e '.[bench]'`) for hokuyolx, which
+decode_peer.py races.
 """
 
 from __future__ import annotations

@@ -1,7 +1,9 @@
-"""Draws docs/step_response.png and prints its table: issue 14's starts, seed / PID / state law.
+"""Prints the settling table and draws its figure: the approach starts, seed / PID / state law.
 
     .venv/bin/python docs/step_response.py
     .venv/bin/python docs/step_response.py --fastest   # also the fastest approach at 1.5 m/s
+
+`docs/results.py settling` runs the same and writes the docs' results page from it.
 
 Each start (racecar/sim/scenarios/approach_*.toml) runs with the seed preset, with best as it
 was before issue 14 (custom: best's values with `[steering] law = "pid"`) and with best.
@@ -19,6 +21,7 @@ helps: a search, not a proof, but no follower that measures the wall can do bett
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -38,6 +41,7 @@ CONTROLLERS = (("seed", {"preset": "seed"}),
                ("best before (PID)", {"preset": "custom", "steering": {"law": "pid"}}),
                ("best (state law)", {"preset": "best"}))
 STARTS = ("approach_45_slow", "approach_45_fast", "approach_20_3mps")
+FIGURE = ROOT / "docs" / "results" / "figures" / "step_response.png"
 
 
 SCAN_S = 0.025
@@ -102,10 +106,12 @@ def fastest_approach() -> tuple[float, float]:
     return float(mean[0]), max(0.0, -float(least[0]))
 
 
-def main() -> None:
+def settling_table() -> tuple[list[str], list[list[tuple[str, object]]]]:
+    """Every start with every controller: the markdown table's lines, and the runs by start
+    (for the figure)."""
+    lines = ["| start | controller | 0-3 s | 3-6 s | after 6 s | overshoot | stops |",
+             "|---|---|---|---|---|---|---|"]
     columns = []
-    print("| start | controller | 0-3 s | 3-6 s | after 6 s | overshoot | stops |")
-    print("|---|---|---|---|---|---|---|")
     for start in STARTS:
         runs = []
         for label, config in CONTROLLERS:
@@ -114,12 +120,28 @@ def main() -> None:
             error = np.abs(d - 0.5)
             means = [error[(t >= a) & (t < b)].mean() for a, b in ((0, 3), (3, 6), (6, np.inf))]
             over = max(0.0, float((0.5 - d).max()))
-            print(f"| {result.name} | {label} | {1000 * means[0]:.0f} mm | {1000 * means[1]:.1f} mm"
-                  f" | {1000 * means[2]:.1f} mm | {1000 * over:.0f} mm | {result.safety_stops} |")
+            lines.append(f"| {result.name} | {label} | {1000 * means[0]:.0f} mm "
+                         f"| {1000 * means[1]:.1f} mm | {1000 * means[2]:.1f} mm "
+                         f"| {1000 * over:.0f} mm | {result.safety_stops} |")
             runs.append((label, result))
         columns.append(runs)
-    print(plots.plot_step_responses(columns, ROOT / "docs" / "step_response.png"))
-    if "--fastest" in sys.argv[1:]:
+    return lines, columns
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description="Run the three approach starts with seed, the PID and the state law; print "
+                    "the settling table (markdown) and draw the figure.")
+    parser.add_argument("--figure", type=Path, default=FIGURE,
+                        help=f"where the figure goes (default {FIGURE.relative_to(ROOT)})")
+    parser.add_argument("--fastest", action="store_true",
+                        help="also search the fastest approach any steering could make at "
+                             "1.5 m/s, knowing the car and the wall exactly")
+    args = parser.parse_args()
+    lines, columns = settling_table()
+    print("\n".join(lines))
+    print(plots.plot_step_responses(columns, args.figure))
+    if args.fastest:
         mean, over = fastest_approach()
         print(f"fastest approach at 1.5 m/s, 45 deg, open loop: 0-3 s {1000 * mean:.1f} mm, "
               f"overshoot {1000 * over:.0f} mm")
