@@ -7,8 +7,8 @@ control, no asyncio) and the daemon. Every figure is printed for both, with the 
 daemon/floor, pooled over the rounds and per round: on this shared VM an absolute tail is not a
 stable figure, a ratio measured side by side is steadier. Beside the ratios, the daemon's
 median and p99 less the floor's: the floor's time moves with the host's state far more than
-the daemon's extra does (README, issue 18), so the difference says more of the daemon. The
-floor's servo position is a function of the range straight to the left, so its commands are
+the daemon's extra does (docs/design/choices.md, the latency work), so the difference says more
+of the daemon. The floor's servo position is a function of the range straight to the left, so its commands are
 matched to scans as the daemon's are.
 
 The real daemon (`racecar run`, a subprocess) drives the emulated Hokuyo (UST-10LX, 1081 steps,

@@ -1,9 +1,9 @@
-"""Randomized safety sweep in the lock-step simulator, as the README's figures were taken:
+"""Randomized safety sweep in the lock-step simulator, with the flags of the first sweeps:
 `--count` obstacle and wall-following runs, then `--open` open-space ones numbered after them.
 
 The sweep itself is the package's (`racecar sweep`, `racecar.sweep.runner`): the families and how they
 are drawn are `racecar.sweep.families`, the judge (preventable collisions, false stops) is
-`racecar.sweep.judge`. This script keeps the flags the README's runs used and prints the
+`racecar.sweep.judge`. This script keeps the flags those runs used and prints the
 table per kind and speed band, each family's counts, the bound, and one JSON line last.
 
     .venv/bin/python benchmarks/safety_sweep.py --count 2000 --open 600 --workers 2
@@ -37,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=2000,
                         help="obstacle and wall-following scenarios (default 2000)")
     parser.add_argument("--open", type=int, default=0, metavar="COUNT",
-                        help="open-space scenarios, drawn apart (default 0; 600 for the README)")
+                        help="open-space scenarios, drawn apart (default 0; 600 in the first "
+                             "sweeps)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the sweep")
     parser.add_argument("--preset", choices=["best", "seed", "custom"], default="best")

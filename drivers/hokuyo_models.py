@@ -3,8 +3,8 @@ that are not ranges mean, and how far it sees.
 
 Only the emulated Hokuyo and the simulator read `MODELS` and `WIRE_CODES`: the real driver never
 assumes a model, it asks the sensor (`PP`) and looks its MODL up in the other two tables. Values:
-protocols.md §1.9 (the URG-04LX from Hokuyo's URG Network wiki, the UTM-30LX-EW and UST-10LX from
-public PP dumps).
+docs/design/protocols.md#pp-values (the URG-04LX from Hokuyo's URG Network wiki, the UTM-30LX-EW
+and UST-10LX from public PP dumps).
 
 `beam_codes(modl)`: which raw values below DMIN or above DMAX say something, and what
 (`drivers.types.Beam`); every value from DMIN to DMAX is a range and every other value is
@@ -77,7 +77,8 @@ _DETECTION: dict[str, DetectionRange] = {
 _NO_ECHO, _TOO_NEAR, _ERROR = Beam.NO_ECHO, Beam.TOO_NEAR, Beam.ERROR
 
 # Sources: [SPEC p12] Hokuyo's "Communication Protocol Specification for SCIP2.0", C-42-03320B,
-# tables 3 and 4 (protocols.md §1.8; the page's text is public in the URG-04LX-UG01 manual);
+# tables 3 and 4 (the page's text is public in the URG-04LX-UG01 manual; the table and every
+# source: docs/design/protocols.md#range-codes);
 # [hokuyo_node] ros-drivers/hokuyo_node's hokuyo.cpp, which maps them to REP 117's values.
 _CODES: dict[str, dict[int, Beam]] = {
     "URG-04LX": {
@@ -110,7 +111,7 @@ _CODES: dict[str, dict[int, Beam]] = {
     },
     "UST-10LX": {
         # No Hokuyo table was found for the UST series. 65533 is what a beam that meets no wall
-        # reads, by one public driver's observation of a UST-10LX (protocols.md §1.8) and one
+        # reads, by one public driver's observation of a UST-10LX and one
         # public simulator that cites the UST-10LX specification C-42-04077 for it; the same
         # simulator gives 4 for a wall nearer than 21 mm. 65534 and 65535 rest on the one driver
         # alone: errors until a second source says what they are.

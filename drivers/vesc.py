@@ -1,6 +1,6 @@
 """The VESC serial protocol, sans I/O: framing, CRC, and the typed messages of `vesc_messages`.
 
-A frame on the wire (bldc `comm/packet.c`; protocols.md §2.1):
+A frame on the wire (bldc `comm/packet.c`; docs/design/protocols.md#vesc-framing):
 
     short, payload 1..255 bytes:
     +------+--------+---------------------+-----------+------+

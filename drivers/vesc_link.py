@@ -79,7 +79,7 @@ _LOGGER = logging.getLogger(__name__)
 # The UART app's default rate (bldc `appconf_default.h`); USB CDC ignores it.
 DEFAULT_BAUDRATE = 115200
 DEFAULT_ANSWER_TIMEOUT_S = 0.5
-# The F1TENTH and MIT drivers poll at 50 Hz (protocols.md §2.6).
+# The F1TENTH and MIT drivers poll at 50 Hz (docs/design/protocols.md#vesc-timeout).
 DEFAULT_POLL_RATE_HZ = 50.0
 DEFAULT_TELEMETRY_TIMEOUT_S = 0.25
 DEFAULT_BACKOFF_INITIAL_S = 0.1

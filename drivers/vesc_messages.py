@@ -3,7 +3,8 @@
 A payload is what travels inside a frame (see `drivers.vesc` for the framing): one COMM id byte,
 then the arguments, big-endian. Each message is a frozen dataclass in SI units with
 `to_bytes(firmware)` (payload out) and `from_bytes(payload, firmware)` (payload in); both sides,
-the host driver and the emulated VESC, use the same classes. Protocol facts: protocols.md §2.2-2.5.
+the host driver and the emulated VESC, use the same classes. Protocol facts: the VESC sections
+of docs/design/protocols.md.
 
 The firmware matters twice:
 
@@ -298,7 +299,8 @@ COMMANDS: dict[CommId, type[Command]] = {
                               FwVersionRequest, GetValuesRequest)
 }
 
-# Commands that reset the firmware's command timeout (bldc `commands.c`; protocols.md §2.6).
+# Commands that reset the firmware's command timeout (bldc `commands.c`;
+# docs/design/protocols.md#vesc-timeout).
 TIMEOUT_RESETTING: frozenset[type[Command]] = frozenset(
     {SetDuty, SetCurrent, SetCurrentBrake, SetRpm, Alive})
 
@@ -306,7 +308,8 @@ TIMEOUT_RESETTING: frozenset[type[Command]] = frozenset(
 # --- replies (VESC to host) ------------------------------------------------------------------
 
 # FW_VERSION reply fields after major and minor, in wire order; each is present when the firmware
-# sends it (protocols.md §2.5): "z" a NUL-terminated ASCII string, "12s" the STM32 UUID.
+# sends it (docs/design/protocols.md#fw-version): "z" a NUL-terminated ASCII string, "12s" the
+# STM32 UUID.
 _FW_OPTIONAL: tuple[tuple[str, str], ...] = (
     ("hw_name", "z"),  # 3.33+
     ("uuid", "12s"),  # 3.33+
@@ -436,7 +439,7 @@ MODERN_VALUES_LENGTHS = (54, *(length for length, _, _ in _MODERN_GROUPS))
 
 
 def values_length(firmware: Firmware) -> int:
-    """The GET_VALUES payload length `firmware` sends (protocols.md §2.4)."""
+    """The GET_VALUES payload length `firmware` sends (docs/design/protocols.md#get-values)."""
     if is_legacy(firmware):
         return LEGACY_VALUES_LENGTH
     return max([54] + [length for length, since, _ in _MODERN_GROUPS if firmware >= since])

@@ -1,6 +1,6 @@
 """What each raw value decodes to, per model: a range, no echo, too near or an error.
 
-The expected classes below are written out from the sources the README cites (the SCIP 2.0
+The expected classes below are written out from the sources docs/design/protocols.md cites (the SCIP 2.0
 specification's tables 3 and 4 for the URG-04LX and UTM-30LX, the thin public evidence for the
 UST-10LX), not read back from `drivers.hokuyo_models`, so a change to the table that the
 sources do not support fails here. Every value a 3- or 2-character stream can carry is decoded

@@ -482,7 +482,7 @@ def test_sigkill_leaves_nothing_that_keeps_the_car_moving(tmp_path: Path) -> Non
     async def scenario() -> float:
         async with Bench(tmp_path) as bench:
             await bench.wait_for(bench.driving, 5, "driving")
-            bench.vesc.timeout_ms = 200  # as the README tells the user to set it in VESC Tool
+            bench.vesc.timeout_ms = 200  # as docs/car.md tells the user to set it in VESC Tool
             await bench.signal(signal.SIGKILL)
             await bench.exit_code()
             killed = time.monotonic()

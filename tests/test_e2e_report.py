@@ -1,6 +1,6 @@
 """The end-to-end benchmark's report: the daemon against the floor, as ratios and as the time
 the daemon takes beyond the floor's (issue 18). Synthetic runs, no devices: what is checked is
-the arithmetic the README's figures come from."""
+the arithmetic the benchmark's figures come from."""
 
 from __future__ import annotations
 

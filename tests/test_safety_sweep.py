@@ -1,6 +1,6 @@
 """The randomized safety sweep, short: 20 random scenarios in the lock-step simulator.
 
-The full sweep is `racecar sweep` (`benchmarks/safety_sweep.py` for the README's runs; thousands
+The full sweep is `racecar sweep` (`benchmarks/safety_sweep.py` with the first sweeps' flags; thousands
 of runs); this is its first 20 cases
 (seed 1: 14 straight runs at up to 4 m/s toward an obstacle that appears at a random distance
 and bearing, 6 wall-following runs), judged by the same physics: a collision is preventable

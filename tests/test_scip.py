@@ -1,5 +1,5 @@
 """Tests of the SCIP 2.0 codec (drivers.scip, drivers.scip_encode): golden bytes, chunking,
-conversion to SI, and hostile input. Golden vectors are protocols.md §1.13 A-D."""
+conversion to SI, and hostile input. Golden vectors: docs/design/protocols.md#scip-examples A-D."""
 
 from __future__ import annotations
 
@@ -94,7 +94,7 @@ def only(data: bytes) -> Event:
     return found[0]
 
 
-# --- golden examples (protocols.md §1.13) ----------------------------------------------------
+# --- golden examples (docs/design/protocols.md#scip-examples) ---------------------------------
 
 
 def test_a_pp_reply_verifies_and_parses() -> None:

@@ -127,14 +127,14 @@ def test_systemd_analyze_rates_the_usb_unit_safe(tmp_path: Path) -> None:
 def test_systemd_analyze_rates_the_ethernet_drop_in(tmp_path: Path) -> None:
     figure = exposure(install(tmp_path, drop_in=DROP_IN))
     print(f"Ethernet-lidar unit exposure {figure}")
-    assert figure <= 1.5  # one TCP peer costs 0.8 (PrivateNetwork, AF_INET); README quotes it
+    assert figure <= 1.5  # one TCP peer costs 0.8 (PrivateNetwork, AF_INET); docs/car.md quotes it
 
 
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed")
 def test_systemd_analyze_rates_the_live_view_drop_in(tmp_path: Path) -> None:
     figure = exposure(install(tmp_path, drop_in=LIVE_VIEW))
     print(f"live-view unit exposure {figure}")
-    assert figure <= 1.5  # loopback only; README quotes it
+    assert figure <= 1.5  # loopback only; docs/car.md quotes it
 
 
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed")

@@ -1,7 +1,8 @@
 """Tests of the sans-I/O VESC codec (`drivers.vesc`, `drivers.vesc_messages`).
 
-Golden frames are protocols.md §2.3; layouts §2.4 and §2.5. Error policy under test: the frame
-decoder never raises (it counts), payload parsers raise only `drivers.errors.ProtocolError`.
+Golden frames: docs/design/protocols.md#vesc-commands; layouts: #get-values and #fw-version.
+Error policy under test: the frame decoder never raises (it counts), payload parsers raise only
+`drivers.errors.ProtocolError`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 pyvesc is imported unconditionally: it is in the test extra, and a missing oracle must fail the
 run, not skip it. pyvesc 1.0.5 setters take raw wire integers (duty x 1e5, mA, ERPM), and its
-GET_VALUES layout is the firmware <= 3.00 one (protocols.md §2.4, §2.9).
+GET_VALUES layout is the firmware <= 3.00 one (docs/design/protocols.md#get-values, #pyvesc).
 """
 
 from __future__ import annotations

@@ -60,7 +60,8 @@ _KEY_ERROR = 1 << 40
 _KEY_NO_ECHO = 1 << 41
 _MAX_2CHAR_MM = 4095  # MS/GS values are 12 bits
 _CHAR_WIDTH = {"MD": 3, "MS": 2, "ME": 3, "GD": 3, "GS": 2, "GE": 3}
-# II's STAT line on a working sensor. The URG-04LX's is in Hokuyo's wiki (protocols.md §1.9);
+# II's STAT line on a working sensor. The URG-04LX's is in Hokuyo's wiki
+# (docs/design/protocols.md#pp-values);
 # which newer model says which of Hokuyo's other "working" texts is UNCONFIRMED (urg_node#6
 # saw "sensor is working normally" on a UST-20LX; urg_library's list has "Stable 000 no error").
 HEALTHY_STAT = {

@@ -3,8 +3,8 @@
 It decodes every command the host writes with the same codec the driver uses, records what the
 motor and servo were told and when (`time.monotonic()`), answers FW_VERSION and GET_VALUES for a
 configurable firmware (which also picks the COMM id numbering and the GET_VALUES layout), and
-models the firmware's command timeout (protocols.md §2.6) so a test can ask whether the motor
-is still driven by a fresh command or has timed out.
+models the firmware's command timeout (docs/design/protocols.md#vesc-timeout) so a test can ask
+whether the motor is still driven by a fresh command or has timed out.
 
 Fault injection, for the driver's tests (`inject`, `clear_faults`, and the values):
 
@@ -100,7 +100,7 @@ class Stamped:
 
 
 def fw_version_for(firmware: Firmware, hw_name: str = "60", uuid: bytes = bytes(range(12))) -> FwVersion:
-    """The FW_VERSION reply `firmware` sends, with the fields of protocols.md §2.5."""
+    """The FW_VERSION reply `firmware` sends (docs/design/protocols.md#fw-version)."""
     fields: dict[str, object] = {"hw_name": hw_name, "uuid": uuid}
     if firmware >= (3, 62):
         fields["pairing_done"] = 0
@@ -246,7 +246,8 @@ class EmulatedVesc(asyncio.Protocol):
             return
         values = self.values
         if self.firmware >= (5, 3):
-            # Status bit 0 reports an active command timeout on 5.03+ (protocols.md §2.4).
+            # Status bit 0 reports an active command timeout on 5.03+
+            # (docs/design/protocols.md#get-values).
             status = (values.status or 0) & ~1 | int(self.is_timed_out(now))
             values = dataclasses.replace(values, status=status)
         data = encode(values, self.firmware)

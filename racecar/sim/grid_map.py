@@ -13,7 +13,7 @@ its colour channels, alpha ignored) gives p = (255 - v) / 255, or v / 255 with `
 p > occupied_thresh is occupied, p < free_thresh free, anything between unknown. The image's
 first row is the map's top (largest y).
 
-Choices of this simulator (README, "Worlds from maps"):
+Choices of this simulator (docs/simulator.md, "Worlds from maps"):
 
 - Unknown cells, and everything outside the image, count as occupied: the car may not drive
   into them and the lidar sees them as a surface. Conservative: a gap in a map is not a way out.
@@ -24,7 +24,8 @@ Choices of this simulator (README, "Worlds from maps"):
 - The walls are the outline of the occupied cells (their edges, between an occupied and a free
   cell), simplified to within a cell (`_simplify_closed`): a straight wall of any length is
   one segment, a diagonal staircase a line through its middle. Ray casting against these few segments with the
-  existing caster measured faster than sphere tracing a distance transform in numpy (README).
+  existing caster measured faster than sphere tracing a distance transform in numpy
+  (docs/design/choices.md#maps-as-outlines).
 """
 
 from __future__ import annotations
