@@ -4,6 +4,7 @@ comment and line of `config.toml` stays, and a bad write leaves the old file as 
 from __future__ import annotations
 
 import difflib
+import os
 import shutil
 import subprocess
 import sys
@@ -46,6 +47,22 @@ def test_only_the_measured_values_change(tmp_path: Path) -> None:
     loaded = load_config(config)
     assert (loaded.actuation.duty_per_mps, loaded.safety.brake_decel_mps2) == (0.07506, 4.29)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["config.toml", "config.toml.bak"]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="giving a file another owner needs root")
+def test_the_config_keeps_its_owner_and_group(tmp_path: Path) -> None:
+    """Scenario: the config as installed on the car, root:racecar 0640 (here another group
+    than root's), edited by root (`sudo racecar calibrate --write`). Outcome: the new file has
+    the same owner, group and mode, so the service, which reads it through the group, still
+    can."""
+    config = tmp_path / "config.toml"
+    shutil.copy(REPO / "config.toml", config)
+    group = 65534 if os.getgid() != 65534 else 1  # nogroup: any group but the process's own
+    os.chown(config, 0, group)
+    config.chmod(0o640)
+    set_values(config, MEASURED)
+    st = config.stat()
+    assert (st.st_uid, st.st_gid, st.st_mode & 0o777) == (0, group, 0o640)
 
 
 def test_a_value_out_of_range_leaves_the_file_untouched(tmp_path: Path) -> None:

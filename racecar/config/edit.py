@@ -10,7 +10,10 @@ lacks that too). The order of operations keeps the old file whole whatever fails
    and the config is not touched;
 2. the old file is copied to `PATH.bak` (its mode kept);
 3. the temporary file, written and fsynced in full (a full disk fails here, before anything
-   is replaced), takes the config's mode and replaces it with one `rename`, which is atomic.
+   is replaced), takes the config's mode, owner and group, and replaces it with one `rename`,
+   which is atomic. The owner matters on the car: `sudo racecar calibrate --write` makes the
+   temporary file as root, and the config is root:racecar 0640, read by the service through
+   the `racecar` group; a file left root:root would lock the service out of its own config.
 
 What it must not do: decide values (the caller measured them) or know what a section means.
 """
@@ -76,12 +79,21 @@ def set_values(path: str | Path, values: Mapping[str, Any]) -> Path:
         backup = path.with_name(path.name + ".bak")
         shutil.copy2(path, backup)
         shutil.copymode(path, tmp)
+        _copy_owner(path, tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
     return backup
+
+
+def _copy_owner(source: Path, target: Path) -> None:
+    """`target` owned as `source` is; an OSError if this process may not give it so (the
+    caller then leaves the config as it was)."""
+    want, have = source.stat(), target.stat()
+    if (have.st_uid, have.st_gid) != (want.st_uid, want.st_gid):
+        os.chown(target, want.st_uid, want.st_gid)
 
 
 def _fsync_dir(folder: Path) -> None:
