@@ -28,7 +28,7 @@ def tracked_text_files() -> list[Path]:
 def test_the_distribution_name_is_the_one_every_hint_uses() -> None:
     """Scenario: the distribution's name in pyproject.toml, and every tracked file. Outcome:
     the code's name for it is that one, it is not "racecar" (a stranger's package on the index),
-    and no file tells anyone to `pip install 'racecar[...]'`."""
+    and no file tells anyone to pip-install `racecar` with an extra."""
     assert PYPROJECT["project"]["name"] == DISTRIBUTION != "racecar"
     assert install_hint("plot") == f"pip install '{DISTRIBUTION}[plot]'"
     assert "plot" in PYPROJECT["project"]["optional-dependencies"]
