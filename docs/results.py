@@ -19,6 +19,7 @@ run on uncommitted changes to the code or the config (the stamp would name the w
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import subprocess
@@ -101,13 +102,17 @@ def suite(stamp: str, _: argparse.Namespace) -> None:
 
 def scenarios(stamp: str, _: argparse.Namespace) -> None:
     folder = Path("racecar") / "sim" / "scenarios"
+    columns = ("score", "travel_m", "safety_stops", "stopped", "collided", "min_clearance_m")
+    rows = [f"| scenario | {' | '.join(columns)} |", "|---" * (len(columns) + 1) + "|"]
     started = time.monotonic()
-    blocks = []
     for name in SCENARIOS:
-        out = racecar("sim", str(folder / f"{name}.toml"), "--config", "config.toml")
-        blocks.append(text_block(out))
-    write("scenarios", stamp, f"racecar sim {folder}/NAME.toml --config config.toml, for each "
-          f"of {', '.join(SCENARIOS)}", time.monotonic() - started, "\n\n".join(blocks))
+        result = json.loads(racecar("sim", str(folder / f"{name}.toml"), "--config",
+                                    "config.toml", "--json"))
+        cells = ["-" if result[c] is None else str(result[c]).lower() if isinstance(result[c], bool)
+                 else str(result[c]) for c in columns]
+        rows.append(f"| `{name}`: {result['name']} | {' | '.join(cells)} |")
+    write("scenarios", stamp, f"racecar sim {folder}/NAME.toml --config config.toml --json, "
+          f"for each of {', '.join(SCENARIOS)}", time.monotonic() - started, "\n".join(rows))
 
 
 def settling(stamp: str, _: argparse.Namespace) -> None:
