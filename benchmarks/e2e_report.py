@@ -1,5 +1,5 @@
 """`benchmarks/e2e_latency.py`'s figures: its runs pooled per contender, and the table of the
-floor and the daemon side by side with their ratios (issue 18). Imported by that script only.
+floor and the daemon side by side with their ratios. Imported by that script only.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ def report(runs: list[dict[str, object]], rounds: int, scans: int, model: str,
                 f"{name} {float(peer[key]):.3f} ({float(peer[key]) / float(floor[key]):.2f}x)"  # type: ignore[arg-type]
                 for key, name, _ in ROWS)
                 + f", {float(peer['core_share']):.2%} of a core")  # type: ignore[arg-type]
-        print(f"  goals (issue 18): median <= 1.5x the floor's: {ratios['p50_ms']:.2f}x; p99 <= 1.2x "
+        print(f"  goals: median <= 1.5x the floor's: {ratios['p50_ms']:.2f}x; p99 <= 1.2x "
               f"in a quiet run: {ratios['p99_ms']:.2f}x; CPU < 5 % of a core: "
               f"{float(daemon['core_share']):.2%}")  # type: ignore[arg-type]
     else:

@@ -1,4 +1,4 @@
-"""The floor: the least a host does per scan on this machine, written plainly (issue 18).
+"""The floor: the least a host does per scan on this machine, written plainly.
 
 No control, no asyncio, no timers: start the lidar's MD stream, then loop on a blocking read of
 the lidar's pty, feed the bytes to `drivers.scip.ScipParser` (the daemon's own decoder: it

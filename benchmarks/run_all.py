@@ -1,4 +1,4 @@
-"""Run the five benchmarks of issue 6 and print one table beside the goals.
+"""Run the five benchmarks and print one table beside the goals.
 
     .venv/bin/python benchmarks/run_all.py [--scans 2000] [--json FILE]
 
@@ -9,9 +9,9 @@ It takes more than five minutes: the end-to-end part alone is six runs of `--sca
 2. (the same run)   the daemon's CPU per scan, share of one core at 40 Hz, peak RSS
 3. decode_peer.py   our SCIP decoder against hokuyolx's on the same 1081-step frame
 4. control_step.py  Pipeline.step at 683, 1081, 1440 and 4320 beams
-   (the same run)   the daemon against the floor beside it (issue 18): median, p99, CPU ratios
+   (the same run)   the daemon against the floor beside it: median, p99, CPU ratios
 5. sim_speed.py     the lock-step simulator's real-time factor, 10 / 50 / 200 wall segments,
-                    and on a 1700 x 1300 cell map (issue 15)
+                    and on a 1700 x 1300 cell map
 
 Each runs in its own process (a clean interpreter, and sim_speed patches the runner) and ends
 with a JSON line, which this script reads. The table names the machine (`nproc`, the CPU model
@@ -100,7 +100,7 @@ def main() -> None:
                  verdict(share < 5.0 and e2e["peak_rss_mb"] < 80.0,
                          f"< 5 %: {share / 5.0:.2f}x; < 80 MB: {e2e['peak_rss_mb'] / 80.0:.2f}x")))
     ratios = e2e["ratios"]
-    rows.append(("2b the daemon against the floor (issue 18)",
+    rows.append(("2b the daemon against the floor",
                  f"median {ratios['p50_ms']:.2f}x, p99 {ratios['p99_ms']:.2f}x, "
                  f"CPU per scan {ratios['cpu_ms_per_scan']:.2f}x the floor's "
                  f"({e2e['floor']['p50_ms']:.3f} / {e2e['floor']['p99_ms']:.3f} ms, "

@@ -6,7 +6,8 @@
 `docs/results.py settling` runs the same and writes the docs' results page from it.
 
 Each start (racecar/sim/scenarios/approach_*.toml) runs with the seed preset, with best as it
-was before issue 14 (custom: best's values with `[steering] law = "pid"`) and with best.
+was before the state steering law (custom: best's values with `[steering] law = "pid"`) and with
+best.
 Mean |d - 0.5| over 0-3 s, 3-6 s and after 6 s, and the overshoot past the line, from the
 simulator's true lidar-to-wall distance.
 
