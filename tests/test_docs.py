@@ -180,3 +180,15 @@ def test_the_readme_is_a_front_door() -> None:
     links = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text)
     local = [link for link in links if "://" not in link]
     assert local and [link for link in local if not (REPO / link).exists()] == []
+
+
+def test_ci_runs_the_readmes_test_command_as_it_is_written() -> None:
+    """The README's quick-start command that runs the suite is a line of `.ci/run`, to the
+    letter, and `.ci/run` also checks the layers and builds the site strictly."""
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```sh\n(.*?)```", readme, flags=re.S)
+    (command,) = [line for block in blocks for line in block.splitlines() if "pytest" in line]
+    ci = (REPO / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert command in ci
+    assert ".venv/bin/lint-imports" in ci
+    assert any("mkdocs build --strict" in line for line in ci)
