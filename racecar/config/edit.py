@@ -10,7 +10,10 @@ lacks that too). The order of operations keeps the old file whole whatever fails
    and the config is not touched;
 2. the old file is copied to `PATH.bak` (its mode kept);
 3. the temporary file, written and fsynced in full (a full disk fails here, before anything
-   is replaced), takes the config's mode and replaces it with one `rename`, which is atomic.
+   is replaced), takes the config's mode, owner and group, and replaces it with one `rename`,
+   which is atomic. The owner matters on the car: `sudo racecar calibrate --write` makes the
+   temporary file as root, and the config is root:racecar 0640, read by the service through
+   the `racecar` group; a file left root:root would lock the service out of its own config.
 
 What it must not do: decide values (the caller measured them) or know what a section means.
 """
@@ -22,18 +25,27 @@ import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from racecar.config.loading import load_config
-from racecar.errors import ConfigError
+from racecar.errors import ConfigError, install_hint
+
+
+def tomlkit_module() -> ModuleType:
+    """tomlkit, or a ConfigError saying how to install it: a caller about to spend minutes on
+    values it will write (`racecar calibrate --write`) asks first."""
+    try:
+        import tomlkit
+    except ImportError:
+        raise ConfigError(f"writing the config needs tomlkit: {install_hint('calibrate')}") \
+            from None
+    return tomlkit
 
 
 def edited_text(text: str, values: Mapping[str, Any]) -> str:
     """`text` (a TOML document) with each dotted `section.key` set to its value."""
-    try:
-        import tomlkit
-    except ImportError:
-        raise ConfigError("writing the config needs tomlkit: pip install 'racecar[calibrate]'") from None
+    tomlkit = tomlkit_module()
     doc = tomlkit.parse(text)
     for dotted, value in values.items():
         section, key = dotted.split(".")
@@ -67,12 +79,21 @@ def set_values(path: str | Path, values: Mapping[str, Any]) -> Path:
         backup = path.with_name(path.name + ".bak")
         shutil.copy2(path, backup)
         shutil.copymode(path, tmp)
+        _copy_owner(path, tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
     return backup
+
+
+def _copy_owner(source: Path, target: Path) -> None:
+    """`target` owned as `source` is; an OSError if this process may not give it so (the
+    caller then leaves the config as it was)."""
+    want, have = source.stat(), target.stat()
+    if (have.st_uid, have.st_gid) != (want.st_uid, want.st_gid):
+        os.chown(target, want.st_uid, want.st_gid)
 
 
 def _fsync_dir(folder: Path) -> None:
