@@ -46,6 +46,8 @@ nav:
       - Command line: cli.md
       - Simulator and maps: simulator.md
       - Safety: safety.md
+      - Keep going: keep-going.md
+      - Write your own controller: controller.md
       - Sweeps and tuning: sweeps.md
       - Run logs and the live view: logs.md
   - Design:
