@@ -163,7 +163,8 @@ def test_custom_uses_the_file_and_defaults_are_the_best_column():
 
 def test_the_table_owns_exactly_the_controller_sections():
     controller = {s.key for s in SPECS if s.key.split(".")[0] in
-                  ("wall_follow", "pid", "speed", "safety", "steering")}
+                  ("wall_follow", "pid", "speed", "safety", "steering",
+                                               "window", "recovery")}
     assert sorted(row.key for row in TABLE) == sorted(controller)
 
 

@@ -421,6 +421,7 @@ class Daemon:
 
     def _log_state(self) -> None:
         self._journal.state(self._supervisor, self._pipeline.verdict, self._hand)
+        self._journal.recovery(self._pipeline.recovery)
 
     def _log_status(self) -> None:
         last = self._motor.last if self._motor is not None else None

@@ -14,6 +14,7 @@ from racecar.car.joystick import Decision, Mode
 from racecar.car.supervisor import Health, Supervisor
 from racecar.control.command import StopReason
 from racecar.control.gate import GateVerdict
+from racecar.control.recovery import Phase, Recovery
 
 _LOGGER = logging.getLogger("racecar")
 
@@ -40,6 +41,7 @@ class Journal:
         self.window = StatusWindow()
         self._shown = ("", "")  # (health line, gate line) last logged
         self._shown_state: tuple[object, ...] = ()  # what they were made from
+        self._recovery_shown: tuple[Phase, int] = (Phase.DRIVE, 0)
 
     def state(self, sup: Supervisor, verdict: GateVerdict, hand: Decision | None) -> None:
         # Called every tick and every scan: compare the raw state, format only on a change.
@@ -59,6 +61,23 @@ class Journal:
             else:
                 _LOGGER.info("gate clear")
         self._shown = (health, gate)
+
+    def recovery(self, recovery: Recovery | None) -> None:
+        """A line when a recovery begins (each attempt), one when the car drives on, and one
+        saying why when it is stuck; never one per leg."""
+        if recovery is None:
+            return
+        phase = recovery.phase
+        shown_phase, shown_attempt = self._recovery_shown
+        if phase is Phase.DRIVE:
+            if shown_phase is not Phase.DRIVE:
+                _LOGGER.info("recovered: driving on")
+        elif phase is Phase.STUCK:
+            if shown_phase is not Phase.STUCK:
+                _LOGGER.warning("%s", recovery.reason)
+        elif shown_phase in (Phase.DRIVE, Phase.STUCK) or recovery.attempts != shown_attempt:
+            _LOGGER.info("recovering: %s", recovery.reason)
+        self._recovery_shown = (phase, recovery.attempts)
 
     def status(self, period_s: float, speed_mps: float, steering_rad: float,
                measured_mps: float | None) -> str:

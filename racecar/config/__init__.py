@@ -65,7 +65,8 @@ __all__ = [
     "DaemonConfig", "DriveConfig", "DriveMode", "FitMethod", "FollowSide", "JoystickConfig",
     "KeySpec", "LidarConfig", "LiveViewConfig", "LogConfig", "NoEcho", "PidConfig", "Preset",
     "SafetyConfig", "SafetyMethod", "SpeedConfig", "SpeedSource", "SteeringConfig",
-    "SteeringLaw", "StoppingModel", "VescConfig", "WallFollowConfig", "default_config_path",
+    "SteeringLaw", "StoppingModel", "VescConfig", "WallFollowConfig", "WindowConfig",
+    "RecoveryConfig", "default_config_path",
     "load_config", "load_file", "param", "parse_config", "parse_section", "preset_values",
     "schema", "to_toml",
 ]

@@ -1,7 +1,7 @@
 """The two named controllers, side by side: `seed` (the lab report's, literally) and `best` (ours).
 
-A preset owns the controller: every key of the [wall_follow], [pid], [speed], [safety] and
-[steering] sections. `preset = "seed"` or `preset = "best"` in `config.toml` sets each of them
+A preset owns the controller: every key of the [wall_follow], [pid], [speed], [safety],
+[steering], [window] and [recovery] sections. `preset = "seed"` or `preset = "best"` in `config.toml` sets each of them
 to that preset's column of the table below, whatever the file says for it (the file's own value is
 still validated, so a typo is never silent). `preset = "custom"` uses the file's values, and
 keys missing from the file take the schema defaults, which are the `best` column (a test keeps
@@ -45,7 +45,7 @@ class Row:
     why: str  # for `best`, why it differs; for `seed`, where the value comes from
 
 
-# Every key of [wall_follow], [pid], [speed] and [safety]: key, seed, best, and why. First
+# Every key of the controller's sections: key, seed, best, and why. First
 # where the presets differ, then the report's numbers both keep, then the values of our
 # repairs that the seed's switches leave unused.
 TABLE: tuple[Row, ...] = (
@@ -53,6 +53,13 @@ TABLE: tuple[Row, ...] = (
     Row("wall_follow.corner_factor",       2.0,       4.0,
         "seed: unstated, 2.0 chosen; best: a corner seen ~1.85 m ahead leaves room to turn at "
         "the 1.2 m radius the right servo limit allows"),
+    Row("window.enabled",                  False,     True,
+        "seed: the follower's wish goes to the gate as is; best: shaped into an arc the car "
+        "can drive, clear beyond the stopping distance, so hairpins, steps and wall tips are "
+        "turned in time (the three map runs and the race tracks: no stop for good)"),
+    Row("recovery.enabled",                False,     True,
+        "seed: a stop lasts until the way clears; best: creep round, or back out and turn "
+        "(a pocket, a turn too tight round a wall's tip), then a stop with reason stuck"),
     Row("wall_follow.corner_cone_deg",     180.0,     15.0,
         "seed: the whole front third (report §2.1.1); best: a corner is a wall ahead. In a "
         "1.4-3.1 m hall both walls fill the front third and read as a corner, the far wall "
@@ -172,6 +179,10 @@ TABLE: tuple[Row, ...] = (
     Row("safety.cushion_tolerance_m",      0.005,     0.005,
         "how much closer one stopping path may bring the car to what is inside its cushion"),
     # -- the steering law (racecar.control.steering_law): the seed's is the PID; its numbers are best's ----
+    Row("safety.rest_noise_m",             0.0,       0.03,
+        "at rest beside a wall turned 6-10 degrees toward it, 2-3 cm of range noise put one "
+        "point inside the cushions or none: relaxed or not, the car was held (a false stop); "
+        "3 cm is three times the UST-10LX's noise. Unused by the seed (cushion_no_closer off)"),
     Row("steering.law",                    "pid",     "state",
         "the PID on the distance 0.9 m ahead is a fixed-gain PD: its poles scale with speed "
         "(1.1 rad/s at 0.5 m/s), and its integral stores the approach. The state law places "
@@ -198,6 +209,31 @@ TABLE: tuple[Row, ...] = (
     Row("steering.delay_s",                0.05,      0.05,
         "half a scan, processing and actuation (47.5 ms): the law steers the state the car "
         "will be in when the command acts, so a late turn out does not overshoot"),
+    Row("window.arcs",                     21,        21,     "one every ~2 degrees of steering"),
+    Row("window.horizon_s",                0.3,       0.3,
+        "0.3 s beyond the stopping distance: at 2 m/s a turn starts 0.6 m before the gate "
+        "would have to stop it"),
+    Row("window.margin_m",                 0.15,      0.15,   "and 15 cm more, beyond the cushions"),
+    Row("window.look_s",                   1.0,       1.0,
+        "an arc blocked within 1 s of travel leads into something: at 1.5 m/s 1.5 m, more "
+        "than the 0.92 m turning radius, so a step is turned at in time; at a crawl the "
+        "follower's own approach is left alone (Table I unchanged)"),
+    Row("window.keep_speed_fraction",      0.7,       0.7,
+        "nearest the wish among the arcs keeping 70 % of the fastest's speed"),
+    Row("recovery.wait_s",                 1.0,       1.0,
+        "a person who steps in front and away again is waited for, not driven round"),
+    Row("recovery.creep_speed_mps",        0.3,       0.3,    "the speed floor, a walking pace"),
+    Row("recovery.creep_distance_m",       0.5,       0.5,    "then the follower drives again"),
+    Row("recovery.reverse_speed_mps",      0.4,       0.4,
+        "walking pace: 0.4 m/s stops within ~5 cm on what the scan sees at the rear sides"),
+    Row("recovery.reverse_distance_m",     0.8,       0.8,
+        "less than a car length and never farther than it drove: ground its scans saw"),
+    Row("recovery.attempts",               4,         4,      "then a stop that says why"),
+    Row("recovery.turn_legs",              16,        16,
+        "a U-turn in a 1.3 m pocket takes ~10 legs; 16 before trying the other way"),
+    Row("recovery.progress_m",             2.0,       2.0,    "2 m driven on: the attempts renew"),
+    Row("recovery.memory_m",               4.0,       4.0,
+        "the last 4 m driven: five times the longest leg backwards"),
     Row("steering.trim_ki",                0.1,       0.1,    "as pid.ki: a steering bias only"),
     Row("steering.trim_band_m",            0.02,      0.02,
         "the trim integrates only within 2 cm of the line: never the approach"),

@@ -241,6 +241,9 @@ class SafetyConfig:
     cushion_tolerance_m: float = param(0.005, lo=0.0, hi=0.1,
                                        doc="no closer: the relaxed cushions end this far short "
                                            "of what is inside them")
+    rest_noise_m: float = param(0.03, lo=0.0, hi=0.1,
+                                doc="no closer, starting from rest (not held): at the sides "
+                                    "each point counts this much nearer (the range noise)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -404,6 +407,55 @@ class SteeringConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class WindowConfig:
+    """`[window]`: the follower's wish turned into an arc the car can drive (racecar.control.window)."""
+
+    enabled: bool = param(True, doc="shape the wish; false: the follower's wish goes to the gate as is")
+    arcs: int = param(21, lo=3, hi=101,
+                      doc="candidate arcs across the steering range, tried when the wish is blocked")
+    horizon_s: float = param(0.3, lo=0.0, hi=3.0,
+                             doc="an arc must be clear for the stopping distance plus this long "
+                                 "at the speed, plus margin_m")
+    margin_m: float = param(0.15, lo=0.0, hi=2.0, doc="... plus this, beyond the gate's cushions")
+    look_s: float = param(1.0, lo=0.0, hi=5.0,
+                          doc="an arc blocked within this many seconds of travel (or its "
+                              "horizon, if longer) leads into something: the window looks for "
+                              "a way round")
+    keep_speed_fraction: float = param(
+        0.7, lo=0.0, hi=1.0,
+        doc="the arc nearest the wish among those that keep at least this fraction of the "
+            "fastest arc's speed")
+
+
+@dataclass(frozen=True, slots=True)
+class RecoveryConfig:
+    """`[recovery]`: what the car does after a stop that does not go away (racecar.control.recovery)."""
+
+    enabled: bool = param(True, doc="recover from a lasting stop; false: wait for the way to clear")
+    wait_s: float = param(1.0, lo=0.1, hi=60.0,
+                          doc="stopped this long with the wish still blocked: recover")
+    creep_speed_mps: float = param(0.3, lo=0.05, hi=1.0,
+                                   doc="first, the nearest arc forward clear at this speed")
+    creep_distance_m: float = param(0.5, lo=0.05, hi=5.0,
+                                    doc="... driven this far before the follower drives again")
+    reverse_speed_mps: float = param(0.4, lo=0.05, hi=1.5,
+                                     doc="else back out along the path just driven at this speed")
+    reverse_distance_m: float = param(0.8, lo=0.05, hi=5.0,
+                                      doc="... this far at most (never farther than driven)")
+    attempts: int = param(4, lo=1, hi=100,
+                          doc="recoveries without progress before a stop with reason stuck")
+    turn_legs: int = param(16, lo=1, hi=200,
+                           doc="a recovery's turn backs up at most this many times before it "
+                               "counts as failed (the next one turns the other way)")
+    progress_m: float = param(2.0, lo=0.1, hi=100.0,
+                              doc="driven this far forward since the last recovery: progress, "
+                                  "the attempts count from 0 again")
+    memory_m: float = param(4.0, lo=0.0, hi=20.0,
+                            doc="what the scans saw along the last this many metres driven, "
+                                "kept for what is behind the car when it backs up")
+
+
+@dataclass(frozen=True, slots=True)
 class CalibrateConfig:
     """`[calibrate]`: how long `racecar calibrate` holds each part of its runs (racecar.calibrate.procedure)."""
 
@@ -436,3 +488,5 @@ class Config:
     live_view: LiveViewConfig = field(default_factory=LiveViewConfig)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
+    window: WindowConfig = field(default_factory=WindowConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)

@@ -30,6 +30,11 @@ class StopReason(str, enum.Enum):
     DETECTION_RANGE = "detection_range"
     NO_WALL = "no_wall"  # no wall fitted, and (best) none found again over wall_follow.lost_wall_m
     BAD_COMMAND = "bad_command"  # a desired command with a non-finite speed or steering
+    # Backing up: something seen, or remembered from the recent scans, in the footprint swept
+    # backwards over the stopping distance.
+    REAR = "rear"
+    # The recovery gave up: its attempts were used without progress (`[recovery] attempts`).
+    STUCK = "stuck"
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,9 @@
 
 `car_footprint` is the bare car; `gate_footprint` adds the gate's cushions (the side one never
 wider than a fraction of the gap the task asks for); `cushion_depth` says how deep points lie in
-the cushions; `pose_after_arc` is where the lidar is after a distance along an arc. Pure numpy.
+the cushions, and `relaxed_box` shrinks them to what is already inside; `pose_after_arc` is
+where the lidar is after a distance along an arc, and `swept_path_mask` what a box touches
+along an arc then straight ahead. Pure numpy.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 import numpy as np
 
 from racecar.config import Config
-from racecar.control.geometry import Footprint
+from racecar.control.geometry import Footprint, swept_mask
 
 
 def car_footprint(config: Config) -> Footprint:
@@ -57,3 +59,34 @@ def gate_footprint(config: Config) -> Footprint:
     gap = max(config.drive.desired_distance_m - car.half_width_m, 0.0)
     side = min(cfg.footprint_margin_m, cfg.side_margin_gap_fraction * gap)
     return car_footprint(config).expanded(side, cfg.footprint_front_margin_m)
+
+
+def relaxed_box(x: np.ndarray, y: np.ndarray, car: Footprint, box: Footprint,
+                tolerance_m: float) -> Footprint:
+    """`box` (the bare `car` with its cushions), or, when points are already inside the
+    cushions, the car with cushions shrunk to end `tolerance_m` short of the deepest one: the
+    box a car may move with and get no closer to what is beside it than it already is (the
+    gate's `cushion_no_closer` at rest). A point inside the bare car leaves no cushion."""
+    side = box.half_width_m - car.half_width_m
+    front = box.front_m - car.front_m
+    depth = cushion_depth(x, y, car, side, front)
+    deepest = float(np.nanmin(depth, initial=np.inf))
+    if not deepest < 1.0:
+        return box
+    return car.expanded(min(side, max(deepest * side - tolerance_m, 0.0)),
+                        min(front, max(deepest * front - tolerance_m, 0.0)))
+
+
+def swept_path_mask(x: np.ndarray, y: np.ndarray, box: Footprint, steering_rad: float,
+                    arc_m: float, then_m: float | None = None,
+                    then_steering_rad: float = 0.0) -> np.ndarray:
+    """The points `box` touches along the arc of `steering_rad` for `arc_m`, then (unless
+    `then_m` is None) along the arc of `then_steering_rad` (straight ahead by default) for
+    `then_m` more: a car that steers, then straightens or turns away."""
+    mask = swept_mask(x, y, box, steering_rad, arc_m)
+    if then_m is not None:
+        lx, ly, turn = pose_after_arc(box, steering_rad, arc_m)
+        c, s = math.cos(turn), math.sin(turn)
+        dx, dy = x - lx, y - ly
+        mask |= swept_mask(c * dx + s * dy, c * dy - s * dx, box, then_steering_rad, then_m)
+    return mask

@@ -34,10 +34,14 @@ Owns the seed's safety controller (report §2.2) and our repairs, each switched 
 - fail-safe inputs: too few beams that are not errors where the test looks, or a non-finite
   command, stop.
 
-The gate restricts forward motion only: a command with speed <= 0 (a stop, or backing up) passes
-with its steering clipped, because the lidar cannot see behind the car and backing away from an
-obstacle must stay possible. The pipeline itself never asks to back up. No I/O, no clock: the
-caller passes the time.
+A backward command (the recovery's, or a person's by teleop) is judged too, with the footprint
+method: the footprint swept backwards over the stopping distance, against the scan (the lidar
+sees the rear sides) and the points remembered from recent scans (`behind`: the sector behind
+the car, which no scan covers, was in front of it a moment ago); what is inside the cushions
+already may be backed away from. What neither knows (something that moved in behind the car
+since) it cannot see: backing up stays slow and short (`[recovery]`). The seed's cones look
+forward only, and pass a backward command with its steering clipped, as the report's
+controller did. A stop (speed 0) always passes. No I/O, no clock: the caller passes the time.
 """
 
 from __future__ import annotations
@@ -50,8 +54,15 @@ import numpy as np
 from drivers.types import Telemetry
 from racecar.config import Config, NoEcho, SafetyMethod, SpeedSource
 from racecar.control.actuation import measured_speed_mps
+from racecar.control.arcs import reversed_box, reversed_points
 from racecar.control.command import DriveCommand, StopReason
-from racecar.control.footprints import car_footprint, cushion_depth, gate_footprint, pose_after_arc
+from racecar.control.footprints import (
+    car_footprint,
+    cushion_depth,
+    gate_footprint,
+    relaxed_box,
+    swept_path_mask,
+)
 from racecar.control.geometry import Footprint, ScanPoints, beams_of, median_of_lowest, swept_mask
 from racecar.control.stopping import reaction_time_s, speed_for_stopping_m, stopping_distance_m
 
@@ -125,6 +136,8 @@ class Gate:
         # (`_leaving`, until a step finds nothing inside them). `_relaxed` is this step's.
         self._moving = False
         self._leaving = False
+        self._rest_box: Footprint | None = None  # the relaxed box the car started from
+        self._front_depth = 1.0  # this step's deepest point in the cushions, as measured
         self._relaxed = False
         self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, False)
 
@@ -202,7 +215,16 @@ class Gate:
         depth = None
         if cfg.cushion_no_closer:
             depth = cushion_depth(x, y, self._car, self._side_cushion_m, self._front_cushion_m)
-            if not np.nanmin(depth) < 1.0:
+            self._front_depth = float(np.nanmin(depth))
+            if not (self._moving or self._latched):
+                # One noisy point must not hold a car starting from rest: at the sides each
+                # point counts the range noise nearer (the wall it belongs to may be that
+                # deep). Never for a car the gate holds: its release stays as strict, or each
+                # stop and release would let it the noise closer.
+                near_y = np.maximum(np.abs(y) - cfg.rest_noise_m, 0.0)
+                depth = cushion_depth(x, near_y, self._car, self._side_cushion_m,
+                                      self._front_cushion_m)
+            if not (np.nanmin(depth) < 1.0 or (self._leaving and self._rest_box is not None)):
                 depth = None  # nothing inside the cushions: nothing to relax
             else:
                 self._relaxed = True
@@ -280,23 +302,18 @@ class Gate:
                path: tuple[float, float, float | None]) -> np.ndarray:
         """The points `box` touches along `path`: (steering, distance, None), one arc; or
         (steering, reaction distance, braking distance), that arc and then straight ahead."""
-        steering_rad, first_m, straight_m = path
-        mask = swept_mask(x, y, box, steering_rad, first_m)
-        if straight_m is not None:
-            lx, ly, turn = pose_after_arc(box, steering_rad, first_m)
-            c, s = math.cos(turn), math.sin(turn)
-            dx, dy = x - lx, y - ly
-            mask |= swept_mask(c * dx + s * dy, c * dy - s * dx, box, 0.0, straight_m)
-        return mask
+        return swept_path_mask(x, y, box, *path)
 
     def _relaxed_hits(self, x: np.ndarray, y: np.ndarray, depth: np.ndarray,
                       path: tuple[float, float, float | None]) -> int:
         """Hits along `path` with the cushions relaxed for what is already inside them.
 
-        A car at rest (held, or not let forward since it was last told to stop), or leaving
-        the wall it started beside: the cushions shrink to the deepest point (less the
-        tolerance), so it may move where nothing gets closer than that point already is. A
-        moving car: each point already inside the cushions is tested against cushions shrunk
+        A car at rest (held, or not let forward since it was last told to stop): the cushions
+        shrink to the deepest point (less the tolerance; for a car not held, each point counts
+        `rest_noise_m` nearer at the sides, so one noisy point does not hold it), so it may
+        move where nothing gets closer than that point already is. Leaving the wall it started beside,
+        the box stays the one it started with: a new scan's noise neither stops it nor, scan
+        by scan, lets it closer. A moving car: each point already inside the cushions is tested against cushions shrunk
         to its own depth (in steps of the tolerance), every other point against the full ones:
         no point goes deeper into them, none enters them.
         """
@@ -307,9 +324,17 @@ class Gate:
             return self._car.expanded(min(side, max(d * side - tol, 0.0)),
                                       min(front, max(d * front - tol, 0.0)))
 
-        if self._latched or not self._moving or self._leaving:
-            return int(np.count_nonzero(self._swept(x, y, shrunk(float(np.nanmin(depth))),
-                                                    path)))
+        if self._at_rest:
+            # The side cushions shrink to the deepest point counted the noise nearer, the
+            # front one to the deepest as measured: the noise allowance is for a wall beside
+            # the car, never for what is ahead of it.
+            deepest, front_deepest = float(np.nanmin(depth)), min(self._front_depth, 1.0)
+            self._rest_box = self._car.expanded(min(side, max(deepest * side - tol, 0.0)),
+                                                min(front, max(front_deepest * front - tol, 0.0)))
+            return int(np.count_nonzero(self._swept(x, y, self._rest_box, path)))
+        if self._leaving:
+            box = self._rest_box if self._rest_box is not None else shrunk(float(np.nanmin(depth)))
+            return int(np.count_nonzero(self._swept(x, y, box, path)))
         inside = depth < 1.0  # NaN: False
         outside = ~inside
         hits = int(np.count_nonzero(self._swept(x[outside], y[outside], self._box, path)))
@@ -384,21 +409,26 @@ class Gate:
         return StopReason.NONE
 
     def check(self, desired: DriveCommand, points: ScanPoints, telemetry: Telemetry | None,
-              now_s: float) -> DriveCommand:
+              now_s: float, behind: tuple[np.ndarray, np.ndarray] | None = None) -> DriveCommand:
         """Gate one desired command against the scan `points` at time `now_s` (s, monotonic).
 
-        Returns the command to send: the desired one with its steering clipped to the servo's
-        range, or a braking stop whose `reason` says why. `last` holds the verdict.
+        `behind` is what the car remembers of the space around it from recent scans, in the
+        lidar frame (`racecar.control.odometry.ScanMemory`): a backward command is judged on
+        it and the scan together. Returns the command to send: the desired one with its
+        steering clipped to the servo's range, or a braking stop whose `reason` says why.
+        `last` holds the verdict.
         """
         if not (math.isfinite(desired.speed_mps) and math.isfinite(desired.steering_rad)):
             self.last = GateVerdict(StopReason.BAD_COMMAND, 0.0, 0.0, self._latched)
             return self._stop(0.0, StopReason.BAD_COMMAND)
         steering = min(max(desired.steering_rad, self._steer_lo), self._steer_hi)
         if desired.speed_mps <= 0.0:
-            # Not forward: nothing to check, and no clear time accrues toward a release.
+            # Not forward: no clear time accrues toward a release.
             self._clear_since_s = None
             self._brake_steering_rad = None
             self._moving = self._leaving = False
+            if desired.speed_mps < 0.0 and not desired.brake and self._judges_backward:
+                return self._check_backward(desired, steering, points, behind, telemetry, now_s)
             self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, self._latched)
             return DriveCommand(desired.speed_mps, steering, desired.brake, desired.reason)
         self._refresh_masks(points)
@@ -428,6 +458,41 @@ class Gate:
         if wanted < desired.speed_mps:
             return DriveCommand(wanted, steering, reason=StopReason.DETECTION_RANGE)
         return DriveCommand(desired.speed_mps, steering)
+
+    def _check_backward(self, desired: DriveCommand, steering: float, points: ScanPoints,
+                        behind: tuple[np.ndarray, np.ndarray] | None,
+                        telemetry: Telemetry | None, now_s: float) -> DriveCommand:
+        """A backward command: the footprint swept backwards along its arc over the stopping
+        distance, against the scan's obstacle points and the remembered ones. With something
+        already inside the cushions (backing away from a wall beside the car), the cushions
+        shrink to the deepest point, as for a car at rest going forward: it may back away
+        where nothing gets closer. Not latched: a backward stop holds only while it is seen."""
+        speed = self._assumed_speed(-desired.speed_mps, telemetry, now_s)
+        stop_m = stopping_distance_m(speed, self._cfg)
+        x, y = self._obstacle_points(points)
+        if behind is not None and behind[0].size:
+            x, y = np.concatenate((x, behind[0])), np.concatenate((y, behind[1]))
+        box = self._box
+        if self._cfg.cushion_no_closer:
+            box = relaxed_box(x, y, self._car, box, self._cfg.cushion_tolerance_m)
+        hits = int(np.count_nonzero(swept_mask(reversed_points(x, box.rear_axle_m), y,
+                                               reversed_box(box), steering, stop_m)))
+        reason = StopReason.REAR if hits else StopReason.NONE
+        self.last = GateVerdict(reason, speed, stop_m, self._latched, path_hits=hits,
+                                steering_rad=steering, swept_m=stop_m)
+        if hits:
+            return self._stop(steering, reason)
+        return DriveCommand(desired.speed_mps, steering)
+
+    @property
+    def _at_rest(self) -> bool:
+        """Held, or not let forward since it was last told to stop."""
+        return self._latched or not self._moving
+
+    @property
+    def _judges_backward(self) -> bool:
+        """The footprint judges backward commands; the seed's cones look forward only."""
+        return self._cfg.method is SafetyMethod.FOOTPRINT
 
     @property
     def _escapes(self) -> bool:

@@ -1,0 +1,241 @@
+"""Keep going: the follower's wish shaped into an arc the car can drive (the dynamic window),
+and a stop that does not go away recovered from (creep, back up and turn, or `stuck`).
+
+Each scenario is a place where the car used to park itself for good: a wall that steps into
+its path, the tip of a thin wall it follows round, a passage that narrows to nothing, a
+pocket too small to turn in. The action: follow the wall with the `best` preset, in
+lock-step. The outcome measured: no collision, and the car drives on (it is moving at the end
+of the run, and it got past the place), or, where nothing is left to do, a stop that says why.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from synthetic_scans import beam_angles, cast, make_scan, world_scan
+
+from racecar.config import Config, parse_config
+from racecar.control.arcs import arc_clearance_m
+from racecar.control.command import DriveCommand, StopReason
+from racecar.control.footprints import gate_footprint
+from racecar.control.gate import Gate
+from racecar.control.geometry import ScanPoints, swept_mask
+from racecar.control.pipeline import Pipeline
+from racecar.control.recovery import Phase
+from racecar.control.window import Window
+from racecar.sim.runner import LockStep, RunResult
+from racecar.sim.scenario import parse_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+BASE = tomllib.loads((REPO / "config.toml").read_text())
+STEERING = (-0.2634, 0.3135)
+
+
+@dataclass
+class Drive:
+    """A lock-step run, with what the recovery did on the way."""
+
+    result: RunResult
+    phases: list[str] = field(default_factory=list)  # each phase entered, in order
+    reasons: set[str] = field(default_factory=set)  # every stop reason the gate gave
+    last_moving_s: float = 0.0
+
+    @property
+    def drove_to_the_end(self) -> bool:
+        return self.last_moving_s >= self.result.sim_time_s - 0.5
+
+
+def drive(walls: list[list[list[float]]], pose: list[float], side: str, speed_mps: float,
+          distance_m: float, duration_s: float, preset: str = "best",
+          **extra: Any) -> Drive:
+    table = {"name": "keep going", "duration_s": duration_s, "lidar": "UST-10LX", "seed": 3,
+             "preset": preset,
+             "drive": {"mode": "wall_follow", "side": side, "speed_mps": speed_mps,
+                       "desired_distance_m": distance_m},
+             "car": {"pose": pose}, "walls": [{"points": w} for w in walls], **extra}
+    scenario = parse_scenario(table)
+    run = LockStep(scenario, scenario.config(BASE))
+    pipeline, out = run.pipeline, Drive(result=None)  # type: ignore[arg-type]
+    step = pipeline.step
+
+    def watched(scan, telemetry, now_s, *args, **kwargs):
+        command = step(scan, telemetry, now_s, *args, **kwargs)
+        if pipeline.recovery is not None:
+            phase = pipeline.recovery.phase.value
+            if not out.phases or out.phases[-1] != phase:
+                out.phases.append(phase)
+        if command.brake and command.reason is not None:
+            out.reasons.add(str(getattr(command.reason, "value", command.reason)))
+        if abs(run.vehicle.state.speed_mps) > 0.05:
+            out.last_moving_s = now_s
+        return command
+
+    pipeline.step = watched  # type: ignore[method-assign]
+    out.result = run.run()
+    return out
+
+
+# --- the window -----------------------------------------------------------------------------
+
+
+def test_an_arcs_clearance_is_where_its_swept_footprint_first_meets_a_point():
+    """Scenario: 300 random clouds of points and arcs. Outcome: the clearance the window
+    computes for an arc is the distance at which the gate's swept-footprint test first
+    finds a point (to 1 cm), and infinity where it finds none within the limit."""
+    rng = np.random.default_rng(7)
+    box = gate_footprint(Config())
+    arcs = np.linspace(*STEERING, 9)
+    for _ in range(300):
+        x, y = rng.uniform(-1.0, 3.0, 12), rng.uniform(-2.0, 2.0, 12)
+        clear = arc_clearance_m(x, y, box, arcs, 2.5)
+        for steering, c in zip(arcs, clear):
+            if c >= 2.5:
+                assert not swept_mask(x, y, box, steering, 2.49).any()
+                continue
+            if c > 0.01:  # (0: a point inside the box already)
+                assert not swept_mask(x, y, box, steering, c - 0.01).any()
+            assert swept_mask(x, y, box, steering, c + 0.01).any()
+
+
+def test_a_mode_change_alone_never_moves_the_steering_faster_than_the_servo():
+    """Scenario: the follower's wish jumps from -0.16 rad to full lock the other way within
+    one scan (its corner state switching off, as in the issue's dynamic simulator). Outcome:
+    the window's steering moves at most the servo's slew per scan until it gets there."""
+    config = parse_config({"preset": "best"})
+    window = Window(config, STEERING)
+    points = ScanPoints()
+    points.update(world_scan([((-5.0, 3.0), (30.0, 3.0)), ((-5.0, -3.0), (30.0, -3.0))]))
+    period = 0.025
+    step_max = config.safety.steering_rate_radps * period
+    steering = [window.shape(DriveCommand(1.0, -0.16), points, 0.0).steering_rad]
+    for n in range(1, 30):
+        steering.append(window.shape(DriveCommand(1.0, 0.3135), points, n * period).steering_rad)
+    moves = np.abs(np.diff(steering))
+    assert moves.max() <= step_max + 1e-9
+    assert steering[-1] == pytest.approx(0.3135)
+
+
+def test_the_seed_has_neither_the_window_nor_the_recovery():
+    pipeline = Pipeline(parse_config({"preset": "seed"}))
+    assert pipeline.recovery is None
+    assert not parse_config({"preset": "seed"}).window.enabled
+
+
+# --- the places the car used to park ----------------------------------------------------------
+
+
+def test_a_wall_that_steps_into_the_path_is_turned_at_in_time():
+    """Scenario: the followed right wall, 0.5 m away, steps 0.7 m into the car's path 6 m
+    ahead, at 1.5 m/s (the MIT basement's corridor). Outcome: no collision; the car is past
+    the step and driving at the end."""
+    walls = [[[-2.0, -0.5], [6.0, -0.5], [6.0, 0.2], [30.0, 0.2]],
+             [[-2.0, 2.2], [30.0, 2.2]]]
+    run = drive(walls, [0.0, 0.0, 0.0], "right", 1.5, 0.5, 10.0)
+    assert not run.result.collided
+    assert run.drove_to_the_end
+    assert run.result.end_pose[0] > 9.0
+
+
+def test_past_the_tip_of_a_thin_wall_the_car_never_parks():
+    """Scenario: the car follows a thin dividing wall on its left, 0.7 m away, at 2 m/s, in
+    lanes 2 m wide; the wall ends 2.5 m short of the end of the hall (Berlin's hairpin, where
+    the car turned round the tip too tight and parked facing it). Outcome: no collision; past
+    the tip, whichever way the follower takes, the car is still driving at the end."""
+    walls = [[[-2.0, 0.0], [10.0, 0.0]],
+             [[-2.0, -2.0], [12.5, -2.0], [12.5, 2.0], [-2.0, 2.0]]]
+    run = drive(walls, [0.0, -1.0, 0.0], "left", 2.0, 0.7, 20.0)
+    assert not run.result.collided
+    assert run.result.trace.x_m.max() > 10.5  # past the tip
+    assert run.drove_to_the_end
+
+
+def test_a_pocket_too_small_to_turn_in_is_backed_out_of():
+    """Scenario: a dead-end corridor 1.4 m wide, narrower than the car's U-turn (about 2.3 m
+    with its cushions), followed on the right at 0.5 m at 1.5 m/s. Outcome: the gate stops
+    the car at the end; the recovery backs up and turns it round in legs, every one through
+    the gate; no collision; the car drives out."""
+    walls = [[[-3.0, -0.7], [6.0, -0.7], [6.0, 0.7], [-3.0, 0.7]]]
+    run = drive(walls, [0.0, 0.0, 0.0], "right", 1.5, 0.5, 30.0)
+    assert not run.result.collided
+    assert Phase.BACK.value in run.phases
+    assert run.drove_to_the_end
+    assert math.cos(run.result.end_pose[2]) < 0.0  # turned round, heading out
+
+
+def test_a_passage_that_narrows_is_driven_through():
+    """Scenario: a passage 2.4 m wide narrows to 0.9 m over 9 m and goes on 0.9 m wide, the
+    car following the right wall at 0.6 m (more than half the narrow part) at 2 m/s.
+    Outcome: no collision, no stop; the car is through and driving at the end."""
+    walls = [[[-3.0, -1.2], [6.0, -0.45], [20.0, -0.45]],
+             [[-3.0, 1.2], [6.0, 0.45], [20.0, 0.45]]]
+    run = drive(walls, [0.0, 0.0, 0.0], "right", 2.0, 0.6, 10.0)
+    assert not run.result.collided
+    assert run.drove_to_the_end
+    assert run.result.end_pose[0] > 15.0
+
+
+def test_the_seed_parks_in_the_pocket_where_best_backs_out():
+    """The same pocket with the seed's controller: it stops at the end and stays."""
+    walls = [[[-3.0, -0.7], [6.0, -0.7], [6.0, 0.7], [-3.0, 0.7]]]
+    run = drive(walls, [0.0, 0.0, 0.0], "right", 1.5, 0.5, 12.0, preset="seed")
+    assert not run.result.collided
+    assert not run.drove_to_the_end
+
+
+# --- the at-rest false stop -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [1891467495, 1, 2, 3, 4, 5])
+def test_a_car_at_rest_turned_toward_a_near_wall_drives_off_without_a_hold(seed: int):
+    """Scenario: `racecar sweep --count 600 --seed 977`, run 407: the car at rest 0.3 m from
+    a wall on its left, turned 6 degrees toward it, 2.7 cm of range noise, asked to follow
+    it at 0.38 m. Outcome: it drives off with no stop at all (it used to be held by one
+    noisy point in the at-rest test), for the run's own noise seed and five others."""
+    table = {"name": "407", "duration_s": 3.0, "lidar": "UST-10LX", "seed": seed,
+             "sim": {"range_noise_m": 0.0271, "dropout_fraction": 0.0167},
+             "drive": {"mode": "wall_follow", "side": "left", "speed_mps": 2.4611,
+                       "desired_distance_m": 0.3823},
+             "car": {"pose": [0.0, 0.0, 6.162]},
+             "walls": [{"points": [[-2.0, 0.3597], [30.8, -0.5442]]}]}
+    scenario = parse_scenario(table)
+    result = LockStep(scenario, scenario.config(BASE)).run()
+    assert not result.collided
+    assert result.safety_stops == 0
+    assert result.travel_m > 3.0
+
+
+# --- on the car: the daemon in the loop -------------------------------------------------------
+
+
+def test_in_hil_the_daemon_backs_out_of_a_dead_end_pocket_and_drives_on():
+    """Scenario: `racecar sim --hil`: the real daemon, through emulated devices on pseudo-
+    terminals, in real time, follows the right wall of a dead-end pocket 1.4 m wide at 1 m/s,
+    3 m from its end. Outcome: the gate stops it at the end; the daemon's recovery backs up
+    and turns it round in legs, each reverse command a negative duty through the VESC link;
+    no collision; at the end it is heading out and driving."""
+    import asyncio
+
+    from racecar.sim import hil
+    from racecar.sim.scenario import merge_tables
+
+    table = {"name": "pocket, HIL", "duration_s": 22.0, "seed": 3,
+             "drive": {"mode": "wall_follow", "side": "right", "speed_mps": 1.0,
+                       "desired_distance_m": 0.5},
+             "car": {"pose": [3.0, 0.0, 0.0]},
+             "walls": [{"points": [[-3.0, -0.7], [6.0, -0.7], [6.0, 0.7], [-3.0, 0.7]]}]}
+    scenario = parse_scenario(table)
+    # As in test_sim_hil: this VM's stalls must not make the supervisor hold the car.
+    config_table = merge_tables(merge_tables(BASE, {"daemon": {"stale_scan_periods": 8.0}}),
+                                scenario.config_overrides)
+    run = hil.Hil(scenario, parse_config(config_table), config_table)
+    result = asyncio.run(asyncio.wait_for(run.run(), 90))
+    assert not result.collided
+    assert (result.trace.command_speed_mps < 0.0).any()  # it backed up
+    assert math.cos(result.end_pose[2]) < 0.0  # turned round, heading out
+    assert abs(result.trace.speed_mps[-5:]).max() > 0.1  # driving on
