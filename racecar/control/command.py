@@ -33,6 +33,11 @@ class StopReason(str, enum.Enum):
     # drive.controller raised, overran its budget or never answered: the reason goes on
     # "controller NAME: what happened" (racecar.control.controller.failure_reason).
     CONTROLLER = "controller"
+    # Backing up: something seen, or remembered from the recent scans, in the footprint swept
+    # backwards over the stopping distance.
+    REAR = "rear"
+    # The recovery gave up: its attempts were used without progress (`[recovery] attempts`).
+    STUCK = "stuck"
 
 
 @dataclass(frozen=True, slots=True)
