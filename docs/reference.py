@@ -23,7 +23,7 @@ import enum
 import io
 import os
 import typing
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 HELP_COLUMNS = 80
@@ -62,6 +62,8 @@ def _value(value: Any) -> str:
     """A value as it is written in config.toml."""
     from racecar.config import to_toml
 
+    if isinstance(value, Mapping):  # a table passed through (a controller's options)
+        return "{" + ", ".join(f"{k} = {_value(v)}" for k, v in value.items()) + "}"
     return to_toml({"v": value}).split(" = ", 1)[1].strip()
 
 

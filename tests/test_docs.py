@@ -109,25 +109,25 @@ def test_the_configuration_page_names_each_removed_key() -> None:
 
 def test_a_new_config_section_appears_on_the_page_with_no_edit(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """Scenario: another section added to the config's schema, as engineers do (`[recovery]`).
+    """Scenario: another section added to the config's schema, as engineers do (`[parking]`).
     Action: render the page. Outcome: the section, its docstring and its key are there, and the
     sections already there still are."""
 
     @dataclasses.dataclass(frozen=True)
-    class RecoveryConfig:
-        """`[recovery]`: what the car does after a stop."""
+    class ParkingConfig:
+        """`[parking]`: where the car waits when it is done."""
 
-        backoff_m: float = param(0.3, lo=0.0, hi=2.0, doc="distance to back away, m")
+        spot_m: float = param(0.3, lo=0.0, hi=2.0, doc="distance from the wall to park at, m")
 
     hints = typing.get_type_hints(racecar.config.Config)
     fields = [(f.name, hints[f.name], f) for f in dataclasses.fields(racecar.config.Config)]
     grown = dataclasses.make_dataclass(
-        "Config", [*fields, ("recovery", RecoveryConfig,
-                             dataclasses.field(default_factory=RecoveryConfig))], frozen=True)
+        "Config", [*fields, ("parking", ParkingConfig,
+                             dataclasses.field(default_factory=ParkingConfig))], frozen=True)
     monkeypatch.setattr(racecar.config, "Config", grown)
     page = rendered("configuration.md")
-    assert "## [recovery] {#recovery}" in page and "what the car does after a stop" in page
-    assert listed_keys(page)["recovery.backoff_m"] == "0.3"
+    assert "## [parking] {#parking}" in page and "where the car waits when it is done" in page
+    assert listed_keys(page)["parking.spot_m"] == "0.3"
     assert "## [safety] {#safety}" in page
 
 

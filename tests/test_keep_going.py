@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from synthetic_scans import beam_angles, cast, make_scan, world_scan
+from synthetic_scans import world_scan
 
 from racecar.config import Config, parse_config
 from racecar.control.arcs import arc_clearance_m
@@ -125,6 +125,73 @@ def test_the_seed_has_neither_the_window_nor_the_recovery():
     pipeline = Pipeline(parse_config({"preset": "seed"}))
     assert pipeline.recovery is None
     assert not parse_config({"preset": "seed"}).window.enabled
+
+
+# --- backing up through the gate -------------------------------------------------------------
+
+
+def points_of(segments) -> ScanPoints:
+    points = ScanPoints()
+    points.update(world_scan(segments))
+    return points
+
+
+def test_the_gate_judges_a_backward_command_on_what_is_behind_the_car():
+    """Scenario: the car in an open hall, asked to back up at 0.4 m/s. Outcome: with nothing
+    remembered behind it, the command passes; with a wall remembered 0.45 m behind the lidar
+    (the cushioned rear is 0.43 m behind it, and it stops within 4 cm), the gate stops it with
+    reason `rear`; the seed's cones look forward only and judge nothing backward."""
+    config = parse_config({"preset": "best"})
+    open_hall = points_of([((-5.0, 3.0), (30.0, 3.0)), ((-5.0, -3.0), (30.0, -3.0))])
+    back = DriveCommand(-0.4, 0.0)
+    assert Gate(config, STEERING).check(back, open_hall, None, 0.0) == back
+    wall_behind = (np.full(41, -0.45), np.linspace(-1.0, 1.0, 41))
+    stop = Gate(config, STEERING).check(back, open_hall, None, 0.0, wall_behind)
+    assert stop.brake and stop.reason == StopReason.REAR
+    seed = Gate(parse_config({"preset": "seed"}), STEERING)
+    assert seed.check(back, open_hall, None, 0.0, wall_behind) == back
+
+
+def test_teleop_backing_up_with_its_nose_swinging_into_a_post_is_stopped():
+    """Scenario: a person's teleop command backs the car up at 1 m/s steered left, with a post
+    beside its front right bumper. Backing with the wheels turned swings the nose the other
+    way, by about 9 cm over the stopping distance. Outcome: the gate stops it (`rear`); the
+    same command with the post gone passes, and backing straight past the post passes."""
+    hall = [((-5.0, 3.0), (30.0, 3.0)), ((-5.0, -3.0), (30.0, -3.0))]
+    post = [((0.2, -0.29), 0.04)]
+    back = DriveCommand(-1.0, 0.3)
+    command = Pipeline(parse_config({"preset": "best"})).step(world_scan(hall, post), None,
+                                                              0.0, desired=back)
+    assert command.brake and command.reason == StopReason.REAR
+    assert Pipeline(parse_config({"preset": "best"})).step(world_scan(hall), None, 0.0,
+                                                             desired=back) == back
+    straight = DriveCommand(-1.0, 0.0)
+    assert Pipeline(parse_config({"preset": "best"})).step(world_scan(hall, post), None, 0.0,
+                                                             desired=straight) == straight
+
+
+def test_a_car_boxed_in_stops_stuck_says_why_and_drives_when_the_way_opens():
+    """Scenario: the car at rest, boxed in: a wall 0.27 m ahead of the lidar (6 cm from the
+    bumper, inside the gate's cushion) and the sides 0.3 m away, having driven nowhere (no ground behind it is known). Action: follow the
+    right wall for 3 s, then the wall ahead is taken away. Outcome: after `wait_s` the recovery
+    finds no arc forward and no room behind: a braking stop whose reason starts `stuck`, saying
+    why; once the way has been open for `wait_s`, the car drives again."""
+    config = parse_config({"preset": "best", "drive": {"side": "right", "speed_mps": 1.0,
+                                                       "desired_distance_m": 0.3}})
+    pipeline = Pipeline(config)
+    sides = [((-3.0, 0.3), (3.0, 0.3)), ((-3.0, -0.3), (3.0, -0.3))]
+    boxed = sides + [((0.27, -1.0), (0.27, 1.0))]
+    period = 0.025
+    commands = [pipeline.step(world_scan(boxed, time_s=n * period), None, n * period)
+                for n in range(120)]
+    last = commands[-1]
+    assert last.brake and str(last.reason).startswith("stuck: ")
+    assert pipeline.recovery is not None and pipeline.recovery.phase is Phase.STUCK
+    assert all(c.speed_mps >= 0.0 for c in commands)  # it never backed onto unknown ground
+    opened = [((-3.0, 0.3), (30.0, 0.3)), ((-3.0, -0.3), (30.0, -0.3))]
+    after = [pipeline.step(world_scan(opened, time_s=(120 + n) * period), None,
+                           (120 + n) * period) for n in range(80)]
+    assert after[-1].speed_mps > 0.0 and not after[-1].brake
 
 
 # --- the places the car used to park ----------------------------------------------------------

@@ -212,13 +212,17 @@ def _case(path: Path, pose: tuple[float, float, float], drive: tuple[str, float,
 
 def test_a_car_at_a_dead_end_is_parked_for_good_with_a_way_back_and_one_boxed_in_without(
         tmp_path: Path) -> None:
-    # Following the left wall up a corridor closed at its far end: the gate stops it there.
-    parked = run_progress_case(_case(_dead_end(tmp_path), (1.2, 2.0, 0.0), ("left", 0.8, 2.0),
-                                     15.0), {"preset": "best"})
+    # Following the left wall up a corridor closed at its far end: the gate stops the seed's
+    # car there, for good (it has no recovery); best's backs out and drives on.
+    dead_end = _case(_dead_end(tmp_path), (1.2, 2.0, 0.0), ("left", 0.8, 2.0), 15.0)
+    recovered = run_progress_case(dead_end, {"preset": "best"})
+    assert not recovered.collided and not recovered.parked_for_good
+    assert not recovered.false_stop and not recovered.stuck
+    parked = run_progress_case(dead_end, {"preset": "seed"})
     assert not parked.collided and parked.parked_for_good
     assert parked.still_s >= PARKED_FOR_GOOD_S and parked.parked_at_s <= 15.0 - PARKED_FOR_GOOD_S
     assert parked.parked_x_m > 9.5 - 2.5 and parked.travel_m < 9.0  # at the end, not before
-    assert parked.end_reason == "path" and parked.stop_reasons.get("path", 0) >= 1
+    assert parked.end_reason == "front" and parked.stop_reasons.get("front", 0) >= 1  # cones
     assert not parked.stuck and not parked.false_stop  # the wall was in the way
     assert parked.way_on  # backing out the way it came was free
     assert parked.cruise_share < 0.35

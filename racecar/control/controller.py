@@ -47,6 +47,7 @@ from drivers.types import Scan, Telemetry
 from racecar.config import Config, DriveMode
 from racecar.control.command import DriveCommand, StopReason
 from racecar.control.geometry import ScanPoints
+from racecar.control.wall_fit import WallEstimate
 from racecar.errors import ConfigError
 
 _LOGGER = logging.getLogger("racecar")
@@ -86,6 +87,11 @@ class Controller(Protocol):
     with `host_time_s` against `now_s`) and the step's monotonic time `now_s` (s), and returns
     its wish: a `DriveCommand(speed_mps, steering_rad)`; `brake=True` and a reason to stop on
     its own. It must return within `controller_budget_ms`.
+
+    Optional: a class attribute `keep_going = True` asks the pipeline to treat the wish as the
+    wall follower's (`racecar.control.window` shapes it, `racecar.control.recovery` takes
+    over after a stop that does not go away), and a `wall` attribute (a `WallEstimate` or
+    None) tells the window which wall the controller follows.
     """
 
     def step(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand: ...
@@ -152,6 +158,17 @@ class ControllerStep:
             _LOGGER.error("%s; the car is braked until a reload (SIGHUP) or a re-arm",
                           self.failure)
         return DriveCommand(0.0, 0.0, brake=True, reason=self.failure)
+
+    @property
+    def keep_going(self) -> bool:
+        """The controller asks to be shaped and recovered as the follower is."""
+        return bool(getattr(self.controller, "keep_going", False))
+
+    @property
+    def wall(self) -> WallEstimate | None:
+        """The wall the controller says it follows, if it says."""
+        wall = getattr(self.controller, "wall", None)
+        return wall if isinstance(wall, WallEstimate) else None
 
     def step(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand:
         """The controller's wish, or a braking stop naming it when it failed, now or before."""

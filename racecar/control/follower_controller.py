@@ -13,15 +13,23 @@ from drivers.types import Scan, Telemetry
 from racecar.control.actuation import measured_speed_mps
 from racecar.control.command import DriveCommand
 from racecar.control.controller import ControllerContext
+from racecar.control.wall_fit import WallEstimate
 from racecar.control.wall_follower import WallFollower
 
 
 class WallFollowerController:
-    """`racecar.control.wall_follower.WallFollower` behind the `Controller` protocol."""
+    """`racecar.control.wall_follower.WallFollower` behind the `Controller` protocol; shaped
+    and recovered from as the follower is (`keep_going`), the window told its wall."""
+
+    keep_going = True
 
     def __init__(self, context: ControllerContext) -> None:
         self._ctx = context
         self.follower = WallFollower(context.config, context.steering_range)
+
+    @property
+    def wall(self) -> WallEstimate | None:
+        return self.follower.last
 
     def step(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand:
         cfg = self._ctx.config

@@ -466,7 +466,8 @@ class Gate:
         distance, against the scan's obstacle points and the remembered ones. With something
         already inside the cushions (backing away from a wall beside the car), the cushions
         shrink to the deepest point, as for a car at rest going forward: it may back away
-        where nothing gets closer. Not latched: a backward stop holds only while it is seen."""
+        where nothing gets closer. Not latched: a backward stop holds only while it is seen;
+        a backward command that passes releases a forward stop's latch."""
         speed = self._assumed_speed(-desired.speed_mps, telemetry, now_s)
         stop_m = stopping_distance_m(speed, self._cfg)
         x, y = self._obstacle_points(points)
@@ -482,6 +483,9 @@ class Gate:
                                 steering_rad=steering, swept_m=stop_m)
         if hits:
             return self._stop(steering, reason)
+        # Backing away from what stopped the car ends that stop's latch: the next forward
+        # command is judged afresh where the car then is, not held for the release's margin.
+        self._latched_reason = None
         return DriveCommand(desired.speed_mps, steering)
 
     @property

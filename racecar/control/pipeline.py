@@ -7,7 +7,7 @@ Owns the wiring of the control core, the same for the daemon, the simulator and 
 
 the scan's points (`ScanPoints`); the desired command: the wall follower's wish shaped by the
 dynamic window (`racecar.control.window`), or a controller's (`[drive] mode = "controller"`,
-`racecar.control.controller`: its wish is its own, neither shaped nor recovered from), or the
+`racecar.control.controller`: shaped and recovered from only if it asks, `keep_going`), or the
 `straight` mode (constant speed, steering zero, as the seed's safety experiments drove), or a
 person's teleop command, neither shaped;
 the recovery (`racecar.control.recovery`), which takes over the follower's place after a stop
@@ -64,7 +64,8 @@ class Pipeline:
                                            lambda: self._gate.holding, runner)
         self._window = Window(config, self.steering_range)
         self._shaping = config.window.enabled
-        following = config.drive.mode is DriveMode.WALL_FOLLOW
+        following = (config.drive.mode is DriveMode.WALL_FOLLOW
+                     or (self._controller is not None and self._controller.keep_going))
         self.recovery = (Recovery(config, self._window, self.steering_range)
                          if config.recovery.enabled and following else None)
         self.odometry = Odometry(config.car.wheelbase_m, config.car.rear_axle_m)
@@ -160,16 +161,21 @@ class Pipeline:
 
     def _mode_command(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand:
         drive = self.config.drive
-        if self._controller is not None:  # the controller's wish, where the follower's goes
-            return self._controller.step(scan, telemetry, now_s)
-        if drive.mode is DriveMode.STRAIGHT:
-            return DriveCommand(drive.speed_mps, 0.0)
-        # The follower schedules its steering on the speed the VESC measures, while that is fresh.
         measured = self._fresh_speed(telemetry, now_s)
-        wish = self._follower.step(self._points, scan.sensor_time_s, held=self._gate.holding,
-                                   speed_mps=None if measured is None else abs(measured))
-        if not self._shaping:
-            return wish
+        if self._controller is not None:  # the controller's wish, where the follower's goes
+            wish = self._controller.step(scan, telemetry, now_s)
+            if not (self._shaping and self._controller.keep_going):
+                return wish
+            wall = self._controller.wall
+        elif drive.mode is DriveMode.STRAIGHT:
+            return DriveCommand(drive.speed_mps, 0.0)
+        else:
+            # The follower schedules its steering on the speed the VESC measures, while fresh.
+            wish = self._follower.step(self._points, scan.sensor_time_s,
+                                       held=self._gate.holding,
+                                       speed_mps=None if measured is None else abs(measured))
+            if not self._shaping:
+                return wish
+            wall = self._follower.last
         return self._window.shape(wish, self._points, scan.sensor_time_s,
-                                  None if measured is None else abs(measured),
-                                  self._follower.last)
+                                  None if measured is None else abs(measured), wall)

@@ -222,6 +222,8 @@ def false_stop_times(trace: Trace, asked: np.ndarray, world: World, config: Conf
         speed = max(abs(float(trace.speed_mps[i])), float(asked[i, 0]),
                     float(trace.command_speed_mps[i - 1]) if i > 0 else 0.0)
         reach = stopping_distance_m(speed, config.safety)
+        if asked[i, 0] < 0.0:  # backing up: the path swept backwards
+            reach = -reach
         pose = (float(trace.x_m[i]), float(trace.y_m[i]), float(trace.heading_rad[i]))
         if path_clearance_m(world, box, arc_path(box, pose, float(asked[i, 1]), reach)) > clear_m:
             out.append(round(float(trace.time_s[i]), 3))
