@@ -109,7 +109,10 @@ class ScanMemory:
             return
         # A place already remembered is not remembered again: backing and turning to and fro
         # in a recovery must not push the way the car came out of the memory.
-        if any(math.dist(snap[0][:2], pose[:2]) < _STEP_M for snap in self._snapshots):
+        snaps = self._snapshots
+        if snaps and math.dist(snaps[-1][0][:2], pose[:2]) < _STEP_M:
+            return  # the common case, checked first: still near the last snapshot
+        if any(math.dist(snap[0][:2], pose[:2]) < _STEP_M for snap in snaps):
             return
         angles = points.angles[::_BEAM_STEP]
         if self._angles is None or self._angles.shape != angles.shape:
