@@ -229,10 +229,16 @@ def sim_cli_args(*argv: Any) -> Any:
     return parser.parse_args([str(a) for a in argv] + ["--json"])
 
 
-def test_a_base_config_controller_keeps_the_seat_in_a_straight_scenario() -> None:
+def test_a_base_config_controller_takes_the_followers_seat_but_not_the_straight_runs() -> None:
+    """A controller in the base config drives a scenario that follows a wall (its side, speed
+    and distance apply); a straight run (Tables II and III, the sweep's obstacle runs) stays
+    straight: it measures the gate alone, whoever drives the rest."""
     table = {"name": "s", "duration_s": 1.0, "lidar": "UST-10LX", "car": {"pose": [0, 0, 0]},
              "drive": {"mode": "straight", "speed_mps": 1.0},
              "walls": [{"points": [[-1.0, 1.0], [10.0, 1.0]]}]}
     config = parse_scenario(table).config({"drive": controller("gap")})
-    assert config.drive.mode.value == "controller" and config.drive.speed_mps == 1.0
-    assert isinstance(LockStep(parse_scenario(table), config).pipeline, Pipeline)
+    assert config.drive.mode.value == "straight" and config.drive.speed_mps == 1.0
+    following = {**table, "drive": {"mode": "wall_follow", "speed_mps": 1.5, "side": "left"}}
+    config = parse_scenario(following).config({"drive": controller("gap")})
+    assert config.drive.mode.value == "controller" and config.drive.speed_mps == 1.5
+    assert isinstance(LockStep(parse_scenario(following), config).pipeline, Pipeline)

@@ -127,3 +127,25 @@ def test_trial_zero_is_the_best_preset_key_for_key() -> None:
     seed_file = {**base, **{s: dict(base.get(s, {})) for s in ("pid", "wall_follow")}}
     seed_file["pid"]["kp"], seed_file["wall_follow"]["fit"] = 0.8, "ols"
     assert dataclasses.replace(parse_config(best_table(seed_file)), preset=Preset.BEST) == preset
+
+
+def test_a_controllers_own_options_are_searched_from_the_configs_values() -> None:
+    """Scenario: a space naming an option of the controller that drives (`--controller`).
+    Outcome: with the option's value in the base config's [drive.controller_options], it is a
+    dimension, trial 0 takes the config's value and a trial's table sets it where the
+    controller reads it; without the value, one line naming the key says what to add."""
+    from racecar.config import ConfigError
+    from racecar.tune.space import parse_space, reference_values, trial_table
+
+    keys = {"keys": {"drive": {"controller_options": {"bubble_m": {"float": [0.3, 0.8]}}}}}
+    base = {"drive": {"mode": "controller", "controller": "gap",
+                      "controller_options": {"bubble_m": 0.5}}}
+    space = parse_space(keys, base)
+    assert [d.key for d in space.dimensions] == ["drive.controller_options.bubble_m"]
+    assert reference_values(space.dimensions, base) == {"drive.controller_options.bubble_m": 0.5}
+    table = trial_table(base, {"drive.controller_options.bubble_m": 0.7})
+    assert table["drive"]["controller_options"] == {"bubble_m": 0.7}
+    with pytest.raises(ConfigError, match=r"drive\.controller_options\.bubble_m.*trial 0"):
+        parse_space(keys, {"drive": {"mode": "controller", "controller": "gap"}})
+    with pytest.raises(ConfigError, match=r"drive\.speed_mps.*not searched"):
+        parse_space({"keys": {"drive": {"speed_mps": {"float": [1.0, 2.0]}}}}, base)

@@ -151,10 +151,14 @@ class Scenario:
     def table(self, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """The run's config table: this scenario's sections over `base`. A base that drives
         with a controller (`drive.mode = "controller"`, `--controller`) keeps it in the
-        driver's seat whatever mode the scenario names (its side, speed and distance apply)."""
+        follower's seat (the scenario's side, speed and distance apply), but a straight run
+        stays straight: those runs (Tables II and III, the sweep's obstacle runs) measure the
+        gate alone, whoever drives the others."""
         table = merge_tables(base or {}, self.config_overrides)
         drive = (base or {}).get("drive")
-        if isinstance(drive, Mapping) and drive.get("mode") == "controller":
+        own = self.config_overrides.get("drive", {}).get("mode")
+        if (isinstance(drive, Mapping) and drive.get("mode") == "controller"
+                and own != "straight"):
             table["drive"] = {**table["drive"], "mode": "controller"}
         return table
 

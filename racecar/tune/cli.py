@@ -50,9 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, metavar="PATH",
                         help="base config: the car and the task (default: the usual config)")
     parser.add_argument("--controller", metavar="SPEC",
-                        help="tune this controller's runs ('pkg.module:Name', "
+                        help="tune with this controller driving ('pkg.module:Name', "
                              "'path/file.py:Name' or an entry point); the space may name "
-                             "drive.controller_options keys")
+                             "its drive.controller_options keys (their trial-0 values from "
+                             "the config)")
     parser.add_argument("--plot", type=Path, metavar="DIR",
                         help="write the optimisation history and parameter importances to DIR")
 

@@ -11,6 +11,7 @@
     steering.min_lookahead_m = { log = [0.1, 1.0] }        # float on a log scale
     wall_follow.fit = { choice = ["ols", "tls"] }
     pid.kp = { float = [0.5, 3.0], step = 0.1 }            # int = [lo, hi] for integer keys
+    drive.controller_options.bubble_m = { float = [0.3, 0.8] }   # a controller's option
 
 A trial's config is the `best` preset written out key by key under `preset = "custom"`, over
 the base config's other sections (the car, the task), with the trial's values on top, and it
@@ -40,6 +41,9 @@ TRIAL_DEFAULTS: dict[str, Any] = {"sweep_count": 100, "sweep_seed": 1, "suite_tr
 # Keys no trial may set: the preset is always "custom" (best's values written out), and
 # [drive] is the task each scenario sets for itself.
 FIXED_SECTIONS = ("drive",)
+# ... except the options of the controller that drives (`--controller`): searched like keys,
+# trial 0 taking their values from the base config.
+CONTROLLER_OPTIONS = "drive.controller_options."
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,11 +130,15 @@ def _leaves(table: Mapping[str, Any], prefix: str) -> list[tuple[str, Mapping[st
 
 def _dimension(key: str, table: Mapping[str, Any], specs: Mapping[str, Any],
                base: Mapping[str, Any]) -> Dimension:
-    spec = specs.get(key)
-    if spec is None:
+    option = key.startswith(CONTROLLER_OPTIONS)
+    if specs.get(key) is None and not option:
         raise ConfigError(f"keys.{key}: not a config key")
-    if key.split(".")[0] in FIXED_SECTIONS or "." not in key:
-        raise ConfigError(f"keys.{key}: the preset and [drive] are not searched")
+    if (key.split(".")[0] in FIXED_SECTIONS and not option) or "." not in key:
+        raise ConfigError(f"keys.{key}: the preset and [drive] are not searched (a "
+                          f"controller's options are: {CONTROLLER_OPTIONS}NAME)")
+    if option and _get(best_table(base), key) is None:
+        raise ConfigError(f"keys.{key}: trial 0 needs this option's value: give it in the "
+                          "base config's [drive.controller_options]")
     kinds = [k for k in KINDS if k in table]
     extra = sorted(set(table) - set(KINDS) - {"step"})
     if len(kinds) != 1 or extra:
@@ -195,8 +203,9 @@ def reference_values(dims: Sequence[Dimension], base: Mapping[str, Any]) -> dict
     defaults = {spec.key: spec.default for spec in schema(Config)}
     out = {}
     for dim in dims:
-        section, name = dim.key.split(".", 1)
-        value = table.get(section, {}).get(name, defaults[dim.key])
+        value = _get(table, dim.key)
+        if value is None:
+            value = defaults[dim.key]
         out[dim.key] = value.value if isinstance(value, enum.Enum) else value
     return out
 
@@ -222,5 +231,17 @@ def diff(values: Mapping[str, Any], reference: Mapping[str, Any]) -> list[str]:
 
 
 def _set(table: dict[str, Any], dotted: str, value: Any) -> None:
-    section, name = dotted.split(".", 1)
-    table.setdefault(section, {})[name] = value
+    *tables, name = dotted.split(".")
+    for section in tables:
+        table = table.setdefault(section, {})
+    table[name] = value
+
+
+def _get(table: Mapping[str, Any], dotted: str) -> Any:
+    """The value at `dotted` in nested tables, None if there is none."""
+    value: Any = table
+    for name in dotted.split("."):
+        if not isinstance(value, Mapping) or name not in value:
+            return None
+        value = value[name]
+    return value
