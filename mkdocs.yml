@@ -58,6 +58,7 @@ nav:
       - Tables I to III: results/tables.md
       - Settling: results/settling.md
       - Sweeps and tuning: results/sweeps.md
+      - Race tracks: results/tracks.md
       - Faults and calibration: results/faults.md
       - Benchmarks: results/benchmarks.md
   - Development: development.md
