@@ -137,7 +137,6 @@ class Gate:
         self._moving = False
         self._leaving = False
         self._rest_box: Footprint | None = None  # the relaxed box the car started from
-        self._front_depth = 1.0  # this step's deepest point in the cushions, as measured
         self._relaxed = False
         self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, False)
 
@@ -212,10 +211,10 @@ class Gate:
         hits = int(np.count_nonzero(self._swept(x, y, self._box, arc)))
         if not hits:
             return 0
-        depth = None
+        depth, box = None, None
         if cfg.cushion_no_closer:
             depth = cushion_depth(x, y, self._car, self._side_cushion_m, self._front_cushion_m)
-            self._front_depth = float(np.nanmin(depth))
+            front_deepest = float(np.nanmin(depth))
             if not (self._moving or self._latched):
                 # One noisy point must not hold a car starting from rest: at the sides each
                 # point counts the range noise nearer (the wall it belongs to may be that
@@ -228,7 +227,8 @@ class Gate:
                 depth = None  # nothing inside the cushions: nothing to relax
             else:
                 self._relaxed = True
-                hits = self._relaxed_hits(x, y, depth, arc)
+                box = self._rest_box_for(depth, front_deepest)
+                hits = self._relaxed_hits(x, y, depth, arc, box)
                 if not hits:
                     return 0
         if cfg.straight_escape and steering_rad != 0.0:
@@ -236,7 +236,7 @@ class Gate:
             if depth is None:
                 blocked = int(np.count_nonzero(self._swept(x, y, self._box, escape)))
             else:
-                blocked = self._relaxed_hits(x, y, depth, escape)
+                blocked = self._relaxed_hits(x, y, depth, escape, box)
             if not blocked:
                 self._escape_rad = 0.0
                 return 0
@@ -304,48 +304,56 @@ class Gate:
         (steering, reaction distance, braking distance), that arc and then straight ahead."""
         return swept_path_mask(x, y, box, *path)
 
-    def _relaxed_hits(self, x: np.ndarray, y: np.ndarray, depth: np.ndarray,
-                      path: tuple[float, float, float | None]) -> int:
-        """Hits along `path` with the cushions relaxed for what is already inside them.
-
-        A car at rest (held, or not let forward since it was last told to stop): the cushions
-        shrink to the deepest point (less the tolerance; for a car not held, each point counts
-        `rest_noise_m` nearer at the sides, so one noisy point does not hold it), so it may
-        move where nothing gets closer than that point already is. Leaving the wall it started beside,
-        the box stays the one it started with: a new scan's noise neither stops it nor, scan
-        by scan, lets it closer. A moving car: each point already inside the cushions is tested against cushions shrunk
-        to its own depth (in steps of the tolerance), every other point against the full ones:
-        no point goes deeper into them, none enters them.
-        """
+    def _shrunk(self, side_depth: float, front_depth: float) -> Footprint:
+        """The car with its cushions shrunk to end the tolerance short of these depths."""
         tol = self._cfg.cushion_tolerance_m
         side, front = self._side_cushion_m, self._front_cushion_m
+        return self._car.expanded(min(side, max(side_depth * side - tol, 0.0)),
+                                  min(front, max(front_depth * front - tol, 0.0)))
 
-        def shrunk(d: float) -> Footprint:
-            return self._car.expanded(min(side, max(d * side - tol, 0.0)),
-                                      min(front, max(d * front - tol, 0.0)))
+    def _rest_box_for(self, depth: np.ndarray, front_deepest: float) -> Footprint | None:
+        """The one box the cushions relax to, or None for a moving car (point by point).
 
+        A car at rest (held, or not let forward since it was last told to stop): the cushions
+        shrink to the deepest point (`depth`: for a car not held, each point counted
+        `rest_noise_m` nearer at the sides, so one noisy point does not hold it), the front one
+        to the deepest as measured (`front_deepest`: the noise allowance is for a wall beside
+        the car, never for what is ahead of it), so it may move where nothing gets closer
+        than that point already is. Leaving the wall it started beside, the box stays the one
+        it started with: a new scan's noise neither stops it nor, scan by scan, lets it closer.
+        """
         if self._at_rest:
-            # The side cushions shrink to the deepest point counted the noise nearer, the
-            # front one to the deepest as measured: the noise allowance is for a wall beside
-            # the car, never for what is ahead of it.
-            deepest, front_deepest = float(np.nanmin(depth)), min(self._front_depth, 1.0)
-            self._rest_box = self._car.expanded(min(side, max(deepest * side - tol, 0.0)),
-                                                min(front, max(front_deepest * front - tol, 0.0)))
-            return int(np.count_nonzero(self._swept(x, y, self._rest_box, path)))
+            self._rest_box = self._shrunk(float(np.nanmin(depth)), min(front_deepest, 1.0))
+            return self._rest_box
         if self._leaving:
-            box = self._rest_box if self._rest_box is not None else shrunk(float(np.nanmin(depth)))
+            if self._rest_box is not None:
+                return self._rest_box
+            deepest = float(np.nanmin(depth))
+            return self._shrunk(deepest, deepest)
+        return None
+
+    def _relaxed_hits(self, x: np.ndarray, y: np.ndarray, depth: np.ndarray,
+                      path: tuple[float, float, float | None], box: Footprint | None) -> int:
+        """Hits along `path` with the cushions relaxed for what is already inside them: with
+        `box` (`_rest_box_for`), against it; without (a moving car), each point already inside
+        the cushions against cushions shrunk to its own depth (in steps of the tolerance),
+        every other point against the full ones: no point goes deeper into them, none enters
+        them."""
+        if box is not None:
             return int(np.count_nonzero(self._swept(x, y, box, path)))
         inside = depth < 1.0  # NaN: False
         outside = ~inside
         hits = int(np.count_nonzero(self._swept(x[outside], y[outside], self._box, path)))
-        step = tol / max(side, front, 1e-9)
+        step = self._cfg.cushion_tolerance_m / max(self._side_cushion_m, self._front_cushion_m,
+                                                   1e-9)
         d_in = np.maximum(depth[inside], 0.0)
         x_in, y_in = x[inside], y[inside]
         bins = np.floor(d_in / step)
         for b in np.unique(bins):
             same = bins == b
+            d = float(d_in[same].min())
             hits += int(np.count_nonzero(self._swept(x_in[same], y_in[same],
-                                                     shrunk(float(d_in[same].min())), path)))
+                                                     self._shrunk(d, d), path)))
         return hits
 
     def _test(self, points: ScanPoints, steering_rad: float, speed_mps: float, stop_m: float,

@@ -75,6 +75,7 @@ class Pipeline:
         self._car = car_footprint(config)
         self._last = DriveCommand(0.0, 0.0, brake=True)  # the command of the last step
         self._last_moving_s = -math.inf  # when the car was last told to move or seen moving
+        self._behind: tuple[np.ndarray, np.ndarray] | None = None
         self.desired = DriveCommand(0.0, 0.0)
 
     @property
@@ -112,9 +113,10 @@ class Pipeline:
         if self.odometry.jumped:
             self._memory.clear()
         self._memory.remember(self._points, self.odometry.pose)
+        self._behind = None  # this step's, worked out once when first asked for
         teleop = desired is not None
         if desired is None:
-            desired = self._mode_command(scan, telemetry, now_s)
+            desired = self._mode_command(scan, telemetry, now_s, measured)
         if speed_limit_mps is not None and desired.speed_mps > speed_limit_mps:
             desired = DriveCommand(speed_limit_mps, desired.steering_rad, desired.brake,
                                    desired.reason)
@@ -152,16 +154,21 @@ class Pipeline:
     # What the car knows beyond the scan (`racecar.control.recovery.Surroundings`).
 
     def behind(self) -> tuple[np.ndarray, np.ndarray]:
-        """The remembered points the scan cannot see, in the lidar frame."""
-        return self._memory.behind(self.odometry.pose, self._points.field_of_view, self._car)
+        """The remembered points the scan cannot see, in the lidar frame (the recovery and the
+        gate both ask on a step backwards: worked out once a step)."""
+        if self._behind is None:
+            self._behind = self._memory.behind(self.odometry.pose, self._points.field_of_view,
+                                               self._car)
+        return self._behind
 
     def known_free(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Which points (lidar frame) are known free: seen through now, or where the car was."""
         return self._memory.known_free(x, y, self.odometry.pose, self._points, self._car)
 
-    def _mode_command(self, scan: Scan, telemetry: Telemetry | None, now_s: float) -> DriveCommand:
+    def _mode_command(self, scan: Scan, telemetry: Telemetry | None, now_s: float,
+                      measured: float | None) -> DriveCommand:
+        """The driving mode's wish; `measured` the VESC's speed while fresh (None: not)."""
         drive = self.config.drive
-        measured = self._fresh_speed(telemetry, now_s)
         if self._controller is not None:  # the controller's wish, where the follower's goes
             wish = self._controller.step(scan, telemetry, now_s)
             if not (self._shaping and self._controller.keep_going):

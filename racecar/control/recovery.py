@@ -312,25 +312,28 @@ class Recovery:
         arcs = self._arcs if arcs is None else arcs
         clear = arc_clearance_m(reversed_points(x, box.rear_axle_m), y, reversed_box(box),
                                 arcs, max(limit_m, 1e-3))
-        return np.minimum(clear, [self._known_back_m(around, a, float(c)) for a, c in
-                                  zip(arcs, clear)])
+        return np.minimum(clear, self._known_back_m(around, arcs, clear))
 
-    def _known_back_m(self, around: Surroundings, steering: float, limit_m: float) -> float:
-        """How far the car can back up along the arc of `steering` with its rear (the bare
-        car's rear corners and middle: the cushions are for what is seen) on known ground all
-        the way, up to `limit_m`: unknown ground behind the car is as good as blocked."""
-        steps = np.arange(_KNOWN_STEP_M, limit_m + 1e-9, _KNOWN_STEP_M)
+    def _known_back_m(self, around: Surroundings, arcs: np.ndarray,
+                      limits_m: np.ndarray) -> np.ndarray:
+        """How far the car can back up along each arc with its rear (the bare car's rear
+        corners and middle: the cushions are for what is seen) on known ground all the way, up
+        to each arc's limit: unknown ground behind the car is as good as blocked. One question
+        to the memory for all the arcs' rear points."""
+        limits = np.asarray(limits_m, dtype=np.float64)
+        steps = np.arange(_KNOWN_STEP_M, float(limits.max(initial=0.0)) + 1e-9, _KNOWN_STEP_M)
         if steps.size == 0:
-            return limit_m
+            return limits
         box = self._car
-        poses = np.array([pose_after_arc(box, steering, -s) for s in steps])  # (n, 3)
-        c, s = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+        poses = np.array([[pose_after_arc(box, float(a), -d) for d in steps]
+                          for a in arcs])  # (arcs, steps, 3)
+        c, s = np.cos(poses[..., 2:3]), np.sin(poses[..., 2:3])
         rear = np.array([[-box.rear_m, -box.rear_m, -box.rear_m],
                          [-box.half_width_m, 0.0, box.half_width_m]])
-        xs = poses[:, 0:1] + c * rear[0] - s * rear[1]
-        ys = poses[:, 1:2] + s * rear[0] + c * rear[1]
-        known = around.known_free(xs.ravel(), ys.ravel()).reshape(xs.shape).all(axis=1)
-        if known.all():
-            return limit_m
-        first_unknown = int(np.argmin(known))
-        return float(steps[first_unknown - 1]) if first_unknown > 0 else 0.0
+        xs = poses[..., 0:1] + c * rear[0] - s * rear[1]
+        ys = poses[..., 1:2] + s * rear[0] + c * rear[1]
+        known = around.known_free(xs.ravel(), ys.ravel()).reshape(xs.shape).all(axis=2)
+        unknown = ~known & (steps[None, :] <= limits[:, None] + 1e-9)
+        first = np.argmax(unknown, axis=1)
+        before = np.where(first > 0, steps[np.maximum(first - 1, 0)], 0.0)
+        return np.where(unknown.any(axis=1), before, limits)

@@ -25,7 +25,6 @@ mode alone cannot jump the wheels. No I/O, no clock: time is the scan's.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,19 +48,8 @@ _NEARLY_AS_CLEAR_M = 0.1
 _ON_WALL_M = 0.05
 
 
-@dataclass(frozen=True, slots=True)
-class WindowVerdict:
-    """What the window did on one step, for logs: whether the wish's arc was blocked within its
-    horizon, the steering it aimed at and the distance that arc is clear for (inf: not
-    measured, the wish being clear)."""
-
-    blocked: bool = False
-    target_rad: float = 0.0
-    clearance_m: float = math.inf
-
-
 class Window:
-    """`shape()` once per step on the follower's wish; `last` describes the step."""
+    """`shape()` once per step on the follower's wish."""
 
     def __init__(self, config: Config, steering_range: tuple[float, float]) -> None:
         self._cfg = config.window
@@ -77,7 +65,6 @@ class Window:
         self._reaction_s = reaction_time_s(config.safety)
         self._steering: float | None = None  # the steering last asked for
         self._time_s: float | None = None
-        self.last = WindowVerdict()
 
     def look_m(self, speed_mps: float) -> float:
         """How far the wish's arc must be clear at `speed_mps` to pass as it is: `look_s` of
@@ -119,7 +106,6 @@ class Window:
         if wish.brake or not wish.speed_mps > 0.0 or not math.isfinite(wish.steering_rad):
             # A stop, or not forward: nothing to shape; the wheels stay where they are told.
             self._remember(wish.steering_rad, time_s)
-            self.last = WindowVerdict(target_rad=wish.steering_rad)
             return wish
         wished = min(max(wish.steering_rad, self._lo), self._hi)
         # The window is around the speed the car has (DWA's dynamic window): from rest it
@@ -130,14 +116,9 @@ class Window:
         if (not swept_mask(points.x, points.y, box, wished, look).any()
                 or self._straightens_clear(points, wished, wish.speed_mps, look)
                 or self._clear_but_the_wall(points, wished, self.horizon_m(speed), look, wall)):
-            steering = self._slewed(wished, time_s)
-            self._remember(steering, time_s)
-            self.last = WindowVerdict(False, wished, math.inf)
-            return DriveCommand(wish.speed_mps, steering)
-        target, speed, clearance = self._search(points, box, wished, wish.speed_mps, look)
-        steering = self._slewed(target, time_s)
-        self._remember(steering, time_s)
-        self.last = WindowVerdict(True, target, clearance)
+            return DriveCommand(wish.speed_mps, self._steer(wished, time_s))
+        target, speed = self._search(points, box, wished, wish.speed_mps, look)
+        steering = self._steer(target, time_s)
         if speed <= 0.0:  # nothing admissible, even at a crawl: the gate will stop the car
             return DriveCommand(wish.speed_mps, steering)
         return DriveCommand(speed, steering)
@@ -175,11 +156,11 @@ class Window:
         return self._box
 
     def _search(self, points: ScanPoints, box: Footprint, wished: float, speed: float,
-                look: float) -> tuple[float, float, float]:
+                look: float) -> tuple[float, float]:
         """Every candidate arc's clearance (up to `look`) and the speed it and its curvature
         allow; then the arc nearest the wish among the open ones (clear for `look`), or, when
         none is, among those nearly as clear as the clearest; and of those, the ones that keep
-        `keep_speed_fraction` of the fastest one's speed: (steering, speed, clearance).
+        `keep_speed_fraction` of the fastest one's speed: (steering, speed).
 
         An arc counts only as clear as its neighbours on either side: a choice never rides the
         edge of what is open, where the steering's own jitter would cross into what is not.
@@ -201,17 +182,19 @@ class Window:
         fastest = float(speeds[open_].max())
         good = open_ & (speeds >= self._cfg.keep_speed_fraction * fastest)
         pick = int(np.argmin(np.where(good, np.abs(arcs - wished), np.inf)))
-        return float(arcs[pick]), float(speeds[pick]), float(clear[pick])
+        return float(arcs[pick]), float(speeds[pick])
 
-    def _slewed(self, target: float, time_s: float) -> float:
-        """`target`, reached from the steering last asked for no faster than the servo slews."""
-        if self._steering is None or self._time_s is None:
-            return target
-        dt = time_s - self._time_s
-        if not 0.0 <= dt <= _MAX_SLEW_GAP_S:
-            return target
-        step = self._safety.steering_rate_radps * dt
-        return min(max(target, self._steering - step), self._steering + step)
+    def _steer(self, target: float, time_s: float) -> float:
+        """`target`, reached from the steering last asked for no faster than the servo slews;
+        remembered as the steering asked for now."""
+        steering = target
+        if self._steering is not None and self._time_s is not None:
+            dt = time_s - self._time_s
+            if 0.0 <= dt <= _MAX_SLEW_GAP_S:
+                step = self._safety.steering_rate_radps * dt
+                steering = min(max(target, self._steering - step), self._steering + step)
+        self._remember(steering, time_s)
+        return steering
 
     def _remember(self, steering: float, time_s: float) -> None:
         self._steering = steering if math.isfinite(steering) else None
