@@ -121,6 +121,31 @@ def test_a_mode_change_alone_never_moves_the_steering_faster_than_the_servo():
     assert steering[-1] == pytest.approx(0.3135)
 
 
+def test_the_speed_is_for_the_arc_the_window_hands_on_not_the_wishs():
+    """Scenario: at 3 m/s, the wish is full lock left in an open hall; then the same wish in a
+    3 m wide lane with a wall 1.2 m ahead across its left half (a follower of the right wall
+    taking a bend's outer wall for an inside corner, as on Montreal). Outcome: where the window
+    hands on a gentler arc, the speed is that arc's turn limit, not full lock's 1.73 m/s;
+    where the wish's own full lock passes, its turn limit holds: sqrt(3 x 0.325 / tan 0.3135)."""
+    config = parse_config({"preset": "best"})
+    full_lock = math.sqrt(config.speed.max_lateral_accel_mps2 * config.car.wheelbase_m
+                          / math.tan(STEERING[1]))
+    hall = ScanPoints()
+    hall.update(world_scan([((-5.0, 5.0), (30.0, 5.0)), ((-5.0, -5.0), (30.0, -5.0))]))
+    passed = Window(config, STEERING).shape(DriveCommand(3.0, STEERING[1]), hall, 0.0)
+    assert passed.steering_rad == pytest.approx(STEERING[1])
+    assert passed.speed_mps == pytest.approx(full_lock)
+    blocked = ScanPoints()
+    lane = [((-5.0, 1.5), (30.0, 1.5)), ((-5.0, -1.5), (30.0, -1.5))]
+    blocked.update(world_scan(lane + [((1.2, 0.2), (1.2, 1.5))]))
+    shaped = Window(config, STEERING).shape(DriveCommand(3.0, STEERING[1]), blocked, 0.0)
+    assert shaped.steering_rad < 0.5 * STEERING[1]
+    turn = math.sqrt(config.speed.max_lateral_accel_mps2 * config.car.wheelbase_m
+                     / max(abs(math.tan(shaped.steering_rad)), 1e-9))
+    assert shaped.speed_mps <= turn + 1e-9
+    assert shaped.speed_mps > full_lock
+
+
 def test_the_seed_has_neither_the_window_nor_the_recovery():
     pipeline = Pipeline(parse_config({"preset": "seed"}))
     assert pipeline.recovery is None

@@ -323,15 +323,17 @@ def test_seed_speed_is_the_configured_speed():
 
 
 def test_best_slows_for_an_obstacle_ahead():
-    # Free way 1.0 m ahead: v = sqrt(2 x 1.5 x (1.0 - 0.21 - 0.5)).
+    # Free way 1.0 m ahead: v = sqrt(2 x 3.0 x (1.0 - 0.21 - 0.5)).
     cmd = follower("best", drive={"speed_mps": 3.0}).step(
         points_of(world_scan([wall(0.5, 0.0), ((1.0, -0.1), (1.0, 0.1))])), 0.0, False)
-    assert cmd.speed_mps == pytest.approx(math.sqrt(2 * 1.5 * 0.29), rel=1e-6)
+    assert cmd.speed_mps == pytest.approx(math.sqrt(2 * 3.0 * 0.29), rel=1e-6)
 
 
-def test_best_slows_for_a_full_lock_turn():
-    # The wall 2 m away saturates the steering at +0.3135 rad: v = sqrt(3.0 x 0.325 / tan 0.3135).
-    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+def test_without_the_window_the_follower_slows_for_a_full_lock_turn():
+    # The wall 2 m away saturates the steering at +0.3135 rad: v = sqrt(3.0 x 0.325 / tan 0.3135)
+    # (with the window on, the window applies this limit to the arc it hands on:
+    # tests/test_keep_going.py).
+    cmd = follower("custom", drive={"speed_mps": 3.0}, window={"enabled": False}).step(
         points_of(world_scan([wall(2.0, 0.0)])), 0.0, False)
     assert cmd.steering_rad == pytest.approx(0.3135)
     assert cmd.speed_mps == pytest.approx(math.sqrt(3.0 * 0.325 / math.tan(0.3135)), rel=1e-6)
@@ -497,7 +499,8 @@ def test_the_state_law_can_land_while_its_tightest_turn_out_reaches_the_line_par
 def test_best_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
     # Heading 45 degrees at a left wall 0.8 m away (the wall crosses the heading 1.13 m ahead):
     # a car that can still turn out onto the line keeps 1.5 m/s; one 0.58 m away cannot, and
-    # slows for the wall ahead as for any obstacle; so does the PID, which plans no landing.
+    # slows for the wall ahead as for any obstacle (to ~1.0 m/s); so does the PID, which plans no
+    # landing.
     def speed(distance_m: float, law: str = "state") -> float:
         scan = points_of(world_scan([wall(distance_m, -math.radians(45.0)),
                                      wall(2.0, 0.0, left=False)]))
@@ -505,5 +508,5 @@ def test_best_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
             scan, 0.0, False).speed_mps
 
     assert speed(0.8) == 1.5
-    assert speed(0.58) < 1.0
-    assert speed(0.8, "pid") < 1.0
+    assert speed(0.58) < 1.2
+    assert speed(0.8, "pid") < 1.2

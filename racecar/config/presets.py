@@ -154,7 +154,10 @@ TABLE: tuple[Row, ...] = (
     Row("pid.integral_limit_m_s",          0.5,       0.5,    "x ki 0.1: 0.05 rad of trim at most"),
     Row("speed.min_speed_mps",             0.3,       0.3,    "above the VESC's ~0.2 m/s minimum"),
     Row("speed.max_lateral_accel_mps2",    3.0,       3.0,    "half of a 6 m/s^2 tyre grip"),
-    Row("speed.approach_decel_mps2",       1.5,       1.5,    "a quarter of the grip: comfortable"),
+    Row("speed.approach_decel_mps2",       3.0,       3.0,
+        "half of the grip, as the turn limit: braking and turning at once stay inside the 6 "
+        "m/s^2 friction circle (4.2). A quarter (1.5) slowed the car for every bend's outer wall "
+        "straight ahead: race tracks at 2 and 3.5 m/s, 0.8 m, 6 tracks, 0.76 -> 0.88 of cruise"),
     Row("speed.approach_standoff_m",       0.5,       0.5,    "room left ahead of the bumper"),
     Row("speed.followed_wall_band_m",      0.05,      0.05,
         "5x the lidar's noise: the followed wall is no obstacle while the state law can land"),

@@ -181,7 +181,7 @@ class SpeedConfig:
                                  doc="adaptation never goes below this (VESC min ERPM ~0.2 m/s)")
     max_lateral_accel_mps2: float = param(3.0, lo=0.1, hi=20.0,
                                           doc="v <= sqrt(a x turn radius); half of 6 m/s^2 grip")
-    approach_decel_mps2: float = param(1.5, lo=0.1, hi=20.0,
+    approach_decel_mps2: float = param(3.0, lo=0.1, hi=20.0,
                                        doc="v <= sqrt(2 a (free distance ahead - standoff))")
     approach_standoff_m: float = param(0.5, lo=0.0, hi=5.0,
                                        doc="free distance ahead of the bumper kept at the end")

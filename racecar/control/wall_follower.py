@@ -18,7 +18,8 @@ Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by
   beside the car (a convex corner, a wall followed closely), so the follower never asks for
   an arc the gate must refuse;
 - the speed: constant, or adapted to the turn and the free distance ahead (the followed wall
-  is not in the way while the state law can still turn out onto the line before it);
+  is not in the way while the state law can still turn out onto the line before it); with the
+  dynamic window on, the turn's limit is the window's, on the arc it hands on;
 - a lost wall (no fit: the wall ended, the room opened out): the heading held at
   `lost_wall_speed_mps` for `lost_wall_m`, looking for the wall again, then a stop whose reason
   says how far it searched (0 m: the seed's stop at once). Only beams with a range are wall
@@ -84,6 +85,8 @@ class WallFollower:
                               config.car.rear_axle_m, config.pid.max_dt_s, config.car.front_m,
                               self._corridor_m)
                      if config.steering.law is SteeringLaw.STATE else None)
+        # With the window on, the turn limit is the window's, on the arc the car will take.
+        self._window_turns = config.window.enabled
         self._front_m = config.car.front_m
         self._rear_m = config.car.rear_m
         self._rear_axle_m = config.car.rear_axle_m
@@ -283,7 +286,7 @@ class WallFollower:
             return cruise
         limit = cruise
         curvature = abs(math.tan(steering_rad)) / self._wheelbase_m
-        if curvature > 0.0:
+        if curvature > 0.0 and not self._window_turns:
             limit = min(limit, math.sqrt(cfg.max_lateral_accel_mps2 / curvature))
         self._refresh_masks(points)
         ahead = (np.abs(points.y) <= self._corridor_m) & self._forward_mask

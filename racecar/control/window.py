@@ -116,12 +116,24 @@ class Window:
         if (not swept_mask(points.x, points.y, box, wished, look).any()
                 or self._straightens_clear(points, wished, wish.speed_mps, look)
                 or self._clear_but_the_wall(points, wished, self.horizon_m(speed), look, wall)):
-            return DriveCommand(wish.speed_mps, self._steer(wished, time_s))
+            steering = self._steer(wished, time_s)
+            return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
         target, speed = self._search(points, box, wished, wish.speed_mps, look)
         steering = self._steer(target, time_s)
         if speed <= 0.0:  # nothing admissible, even at a crawl: the gate will stop the car
-            return DriveCommand(wish.speed_mps, steering)
-        return DriveCommand(speed, steering)
+            return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
+        return DriveCommand(self._turn_speed(speed, target, steering), steering)
+
+    def _turn_speed(self, speed: float, target: float, steering: float) -> float:
+        """`speed`, no faster than `[speed] max_lateral_accel_mps2` allows on the arc the car
+        is on its way to or on (the more curved of `target` and the slewed `steering`): the
+        wall follower leaves its turn limit to the window, which alone knows the arc the car
+        will take (at a bend's outer wall the follower's own wish was full lock the wrong way,
+        and the car slowed for a turn it never made)."""
+        curvature = max(abs(math.tan(target)), abs(math.tan(steering))) / self._wheelbase_m
+        if curvature <= 0.0:
+            return speed
+        return min(speed, math.sqrt(self._lateral_mps2 / curvature))
 
     def _straightens_clear(self, points: ScanPoints, steering: float, speed: float,
                            look: float) -> bool:
