@@ -26,6 +26,7 @@ from racecar.control.command import DriveCommand, StopReason
 from racecar.control.footprints import gate_footprint
 from racecar.control.gate import Gate
 from racecar.control.geometry import ScanPoints, swept_mask
+from racecar.control.odometry import Odometry
 from racecar.control.pipeline import Pipeline
 from racecar.control.recovery import Phase
 from racecar.control.window import Window
@@ -150,6 +151,24 @@ def test_the_seed_has_neither_the_window_nor_the_recovery():
     pipeline = Pipeline(parse_config({"preset": "seed"}))
     assert pipeline.recovery is None
     assert not parse_config({"preset": "seed"}).window.enabled
+
+
+def test_the_odometry_turns_the_wheels_no_faster_than_the_servo():
+    """Scenario: backing up at 0.4 m/s, the steering command flips from full lock right to
+    full lock left (a many-point turn's next leg), steps 25 ms apart for 0.5 s. Outcome: the
+    odometry's heading is the servo's (slewing at 3.2 rad/s), to 1 mrad, where taking the
+    wheels to be at the command at once is off by more than 0.05 rad."""
+    wheelbase, rate, speed = 0.325, 3.2, -0.4
+    t = np.linspace(0.0, 0.5, 50001)
+    wheels = np.minimum(STEERING[0] + rate * t, STEERING[1])
+    heading = float(np.sum(speed * np.tan(wheels[:-1]) / wheelbase * np.diff(t)))
+    slewed, instant = Odometry(wheelbase, 0.27, rate), Odometry(wheelbase, 0.27)
+    for odometry in (slewed, instant):
+        odometry.update(0.0, speed, STEERING[0])
+        for n in range(1, 21):
+            odometry.update(n * 0.025, speed, STEERING[1])
+    assert slewed.pose[2] == pytest.approx(heading, abs=1e-3)
+    assert abs(instant.pose[2] - heading) > 0.05
 
 
 # --- backing up through the gate -------------------------------------------------------------

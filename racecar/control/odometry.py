@@ -2,8 +2,12 @@
 
 `Odometry` integrates the kinematic bicycle about the rear axle from the speed (the VESC's
 measured speed while fresh, else the speed last commanded) and the steering last commanded,
-step by step on the scans' timestamps. Over the few metres a recovery looks back, that is
-good to a few centimetres: the servo's slew and the wheels' slip are what it leaves out.
+reached no faster than the servo slews, step by step on the scans' timestamps. Over the few
+metres a recovery looks back, that is good to a few centimetres: the wheels' slip is what it
+leaves out. (Without the slew, a many-point turn, which flips the lock at every leg, drifted:
+the servo takes 0.18 s over a flip, and integrated as if the wheels were there at once, two
+legs put a wall remembered beside the car 14 cm inside where it was, and every way back was
+judged blocked: 6 of 590 progress runs parked for good in pockets.)
 
 `ScanMemory` keeps what the scans saw along the last `memory_m` driven (a snapshot every
 10 cm, every other beam) in the odometry frame. The lidar sees 270 degrees: the sector behind the car is
@@ -45,9 +49,12 @@ class Odometry:
     """The lidar's pose (x, y, heading) in a frame fixed where the car started (m, rad), and
     the distances driven forward and backward since then."""
 
-    def __init__(self, wheelbase_m: float, rear_axle_m: float) -> None:
+    def __init__(self, wheelbase_m: float, rear_axle_m: float,
+                 steering_rate_radps: float = math.inf) -> None:
         self._wheelbase_m = wheelbase_m
         self._rear_axle_m = rear_axle_m
+        self._rate_radps = steering_rate_radps
+        self._wheels: float | None = None  # where the servo has got to (rad)
         self._rear = (0.0, 0.0, 0.0)  # the rear axle's centre and the heading
         self._time_s: float | None = None
         self.forward_m = 0.0
@@ -62,16 +69,22 @@ class Odometry:
         return (x + a * math.cos(heading), y + a * math.sin(heading), heading)
 
     def update(self, time_s: float, speed_mps: float, steering_rad: float) -> None:
-        """Advance to `time_s` at `speed_mps` (negative: backing up) and `steering_rad`."""
+        """Advance to `time_s` at `speed_mps` (negative: backing up), the wheels turning toward
+        `steering_rad` no faster than the servo slews (`steering_rate_radps`)."""
         last, self._time_s = self._time_s, time_s
         self.jumped = last is None or not 0.0 <= time_s - last <= _MAX_GAP_S
-        if self.jumped or last is None:
+        wheels = self._wheels
+        if self.jumped or last is None or wheels is None:
+            self._wheels = steering_rad
             return
+        step = self._rate_radps * (time_s - last)
+        self._wheels = min(max(steering_rad, wheels - step), wheels + step)
         s = speed_mps * (time_s - last)
         if s == 0.0:
             return
         x, y, heading = self._rear
-        turn = s * math.tan(steering_rad) / self._wheelbase_m
+        # The step's mean steering (the servo slews at a constant rate, if at all).
+        turn = s * math.tan(0.5 * (wheels + self._wheels)) / self._wheelbase_m
         if abs(turn) < 1e-9:
             x, y = x + s * math.cos(heading), y + s * math.sin(heading)
         else:  # along the arc: exact for a constant speed and steering over the step

@@ -68,7 +68,8 @@ class Pipeline:
                      or (self._controller is not None and self._controller.keep_going))
         self.recovery = (Recovery(config, self._window, self.steering_range)
                          if config.recovery.enabled and following else None)
-        self.odometry = Odometry(config.car.wheelbase_m, config.car.rear_axle_m)
+        self.odometry = Odometry(config.car.wheelbase_m, config.car.rear_axle_m,
+                                 config.safety.steering_rate_radps)
         # The footprint judges backward commands on what the car remembers behind it.
         remembers = config.safety.method is SafetyMethod.FOOTPRINT
         self._memory = ScanMemory(config.recovery.memory_m if remembers else 0.0)
