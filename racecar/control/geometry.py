@@ -180,21 +180,26 @@ def swept_mask(x: np.ndarray, y: np.ndarray, box: Footprint, steering_rad: float
     ex, ey = cx * c + cy * s, cy * c - cx * s
     inside = ((cx >= x_lo) & (cx <= x_hi) & (cy >= y_lo) & (cy <= y_hi)) | (
         (ex >= x_lo) & (ex <= x_hi) & (ey >= y_lo) & (ey <= y_hi))
-    # Where the orbit's circle crosses each edge: y = y_lo, y_hi and x = x_lo, x_hi.
-    edges_y = np.array([[y_lo], [y_hi]])
-    edges_x = np.array([[x_lo], [x_hi]])
-    root_h = np.sqrt(np.maximum(r2 - edges_y**2, 0.0))
-    root_v = np.sqrt(np.maximum(r2 - edges_x**2, 0.0))
-    cross_x = np.concatenate((root_h, -root_h, np.broadcast_to(edges_x, root_v.shape),
-                              np.broadcast_to(edges_x, root_v.shape)))
-    cross_y = np.concatenate((np.broadcast_to(edges_y, root_h.shape),
-                              np.broadcast_to(edges_y, root_h.shape), root_v, -root_v))
-    real_h = r2 >= edges_y**2
-    real_v = r2 >= edges_x**2
-    on_edge = np.concatenate((real_h & (root_h >= x_lo) & (root_h <= x_hi),
-                              real_h & (-root_h >= x_lo) & (-root_h <= x_hi),
-                              real_v & (root_v >= y_lo) & (root_v <= y_hi),
-                              real_v & (-root_v >= y_lo) & (-root_v <= y_hi)))
+    # Where the orbit's circle crosses each edge: y = y_lo, y_hi and x = x_lo, x_hi; the eight
+    # (edge, sign) crossings of all candidates in one (8, m) array, filled block by block (the
+    # candidates are few: each numpy call costs more than its arithmetic).
+    m = candidates.size
+    ys2, xs2 = np.array(((y_lo * y_lo,), (y_hi * y_hi,))), np.array(((x_lo * x_lo,), (x_hi * x_hi,)))
+    cross_x, cross_y = np.empty((8, m)), np.empty((8, m))
+    np.sqrt(np.maximum(r2 - ys2, 0.0), out=cross_x[0:2])
+    np.negative(cross_x[0:2], out=cross_x[2:4])
+    np.sqrt(np.maximum(r2 - xs2, 0.0), out=cross_y[4:6])
+    np.negative(cross_y[4:6], out=cross_y[6:8])
+    cross_y[0:4] = ((y_lo,), (y_hi,), (y_lo,), (y_hi,))
+    cross_x[4:8] = ((x_lo,), (x_hi,), (x_lo,), (x_hi,))
+    on_edge = np.empty((8, m), dtype=bool)
+    np.logical_and(cross_x[0:4] >= x_lo, cross_x[0:4] <= x_hi, out=on_edge[0:4])
+    np.logical_and(cross_y[4:8] >= y_lo, cross_y[4:8] <= y_hi, out=on_edge[4:8])
+    real_h, real_v = r2 >= ys2, r2 >= xs2
+    on_edge[0:2] &= real_h
+    on_edge[2:4] &= real_h
+    on_edge[4:6] &= real_v
+    on_edge[6:8] &= real_v
     behind = np.mod(np.arctan2(cy, cx) - np.arctan2(cross_y, cross_x), _TWO_PI)
     crossed = (on_edge & (behind <= angle)).any(axis=0)
     hit[candidates] = inside | crossed

@@ -10,7 +10,7 @@ legs put a wall remembered beside the car 14 cm inside where it was, and every w
 judged blocked: 6 of 590 progress runs parked for good in pockets.)
 
 `ScanMemory` keeps what the scans saw along the last `memory_m` driven (a snapshot every
-10 cm, every other beam) in the odometry frame. The lidar sees 270 degrees: the sector behind the car is
+10 cm, every other beam, with the odometry's pose then). The lidar sees 270 degrees: the sector behind the car is
 never in a scan, but it was in front of the car a moment ago. `behind()` hands those points
 back in the current lidar frame, for the gate's test of a backward command, and `known_free()`
 says which ground a scan saw through, now or then. What the memory
@@ -106,8 +106,9 @@ class ScanMemory:
     def __init__(self, memory_m: float) -> None:
         self._memory_m = memory_m
         size = max(1, math.ceil(memory_m / _STEP_M)) if memory_m > 0.0 else 1
-        # (the lidar's pose, its points in the odometry frame, each beam's reach); by travel,
-        # not time: a car that waited before backing up still knows its way back.
+        # (the lidar's pose, its points in its own frame then, each beam's reach); by travel,
+        # not time: a car that waited before backing up still knows its way back. Kept as the
+        # scan saw them: only a step backwards asks for them in the odometry frame.
         self._snapshots: deque[tuple[tuple[float, float, float], np.ndarray, np.ndarray,
                                      np.ndarray]] = deque(maxlen=size)
         self._angles: np.ndarray | None = None  # the remembered beams' angles (every other)
@@ -133,11 +134,7 @@ class ScanMemory:
             self._angles = angles
         x, y = points.x[::_BEAM_STEP], points.y[::_BEAM_STEP]
         keep = np.isfinite(x)
-        px, py, heading = pose
-        c, s = math.cos(heading), math.sin(heading)
-        xs, ys = x[keep], y[keep]
-        self._snapshots.append((pose, px + c * xs - s * ys, py + s * xs + c * ys,
-                                _reach(points)[::_BEAM_STEP]))
+        self._snapshots.append((pose, x[keep], y[keep], _reach(points, _BEAM_STEP)))
 
     def behind(self, pose: tuple[float, float, float], field_of_view: tuple[float, float],
                car: Footprint) -> tuple[np.ndarray, np.ndarray]:
@@ -147,9 +144,9 @@ class ScanMemory:
         inside the bare `car` is dead reckoning's error, not an obstacle (the car is there)."""
         if not self._snapshots:
             return np.empty(0), np.empty(0)
-        wx = np.concatenate([snap[1] for snap in self._snapshots])
-        wy = np.concatenate([snap[2] for snap in self._snapshots])
-        x, y = _into(pose, wx, wy)
+        world = [_out_of(*snap[:3]) for snap in self._snapshots]
+        x, y = _into(pose, np.concatenate([w[0] for w in world]),
+                     np.concatenate([w[1] for w in world]))
         bearing = np.arctan2(y, x)
         lo, hi = field_of_view
         unseen = (bearing < lo - _FOV_EDGE_RAD) | (bearing > hi + _FOV_EDGE_RAD)
@@ -170,9 +167,7 @@ class ScanMemory:
         known = _seen_through(x, y, points.angles, _reach(points))
         if not self._snapshots or self._angles is None:
             return known
-        px, py, heading = pose
-        c, s = math.cos(heading), math.sin(heading)
-        wx, wy = px + c * x - s * y, py + s * x + c * y
+        wx, wy = _out_of(pose, x, y)
         for snap_pose, _, _, reach in self._snapshots:
             lx, ly = _into(snap_pose, wx, wy)
             known |= _inside(car, lx, ly) | _seen_through(lx, ly, self._angles, reach)
@@ -188,15 +183,24 @@ def _into(pose: tuple[float, float, float], wx: np.ndarray,
     return c * dx + s * dy, c * dy - s * dx
 
 
+def _out_of(pose: tuple[float, float, float], x: np.ndarray,
+            y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points in the frame of the lidar at `pose`, in the odometry frame (`_into` undone)."""
+    px, py, heading = pose
+    c, s = math.cos(heading), math.sin(heading)
+    return px + c * x - s * y, py + s * x + c * y
+
+
 def _inside(car: Footprint, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     inside: np.ndarray = (x >= -car.rear_m) & (x <= car.front_m) & (np.abs(y) <= car.half_width_m)
     return inside
 
 
-def _reach(points: ScanPoints) -> np.ndarray:
-    """How far each beam saw free: its range, the detection range for no echo, else 0."""
-    reach: np.ndarray = np.where(points.usable, points.r,
-                                 np.where(points.no_echo, points.detection_range_m, 0.0))
+def _reach(points: ScanPoints, every: int = 1) -> np.ndarray:
+    """How far each beam (of `every`) saw free: its range, the detection range for no echo,
+    else 0."""
+    reach: np.ndarray = np.where(points.usable[::every], points.r[::every],
+                                 np.where(points.no_echo[::every], points.detection_range_m, 0.0))
     return reach
 
 
