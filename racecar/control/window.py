@@ -14,7 +14,9 @@ candidate arc (`arcs` across the steering range, and the wish's) gets the distan
 for (`racecar.control.arcs`) and the speed that distance and its curvature allow; of those
 keeping at least `keep_speed_fraction` of the fastest one's speed, the one nearest the wish's
 steering wins. Nothing admissible even at a crawl: the wish goes to the gate unchanged, which
-stops the car, and the recovery (`racecar.control.recovery`) takes it from there.
+stops the car, and the recovery (`racecar.control.recovery`) takes it from there. Whatever the
+arc, the speed keeps `[speed] max_lateral_accel_mps2` on it: the turn's limit is the window's,
+on the arc the car will drive (the follower leaves it out of its wish when the window is on).
 
 It shapes the follower's wish only, never a teleop command or the straight runs of the seed's
 safety tables (the pipeline does not call it for those). The steering it asks for never moves
