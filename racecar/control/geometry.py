@@ -184,7 +184,8 @@ def swept_mask(x: np.ndarray, y: np.ndarray, box: Footprint, steering_rad: float
     # (edge, sign) crossings of all candidates in one (8, m) array, filled block by block (the
     # candidates are few: each numpy call costs more than its arithmetic).
     m = candidates.size
-    ys2, xs2 = np.array(((y_lo * y_lo,), (y_hi * y_hi,))), np.array(((x_lo * x_lo,), (x_hi * x_hi,)))
+    ys2 = np.array(((y_lo * y_lo,), (y_hi * y_hi,)))
+    xs2 = np.array(((x_lo * x_lo,), (x_hi * x_hi,)))
     cross_x, cross_y = np.empty((8, m)), np.empty((8, m))
     np.sqrt(np.maximum(r2 - ys2, 0.0), out=cross_x[0:2])
     np.negative(cross_x[0:2], out=cross_x[2:4])

@@ -10,12 +10,12 @@ legs put a wall remembered beside the car 14 cm inside where it was, and every w
 judged blocked: 6 of 590 progress runs parked for good in pockets.)
 
 `ScanMemory` keeps what the scans saw along the last `memory_m` driven (a snapshot every
-10 cm, every other beam, with the odometry's pose then). The lidar sees 270 degrees: the sector behind the car is
-never in a scan, but it was in front of the car a moment ago. `behind()` hands those points
-back in the current lidar frame, for the gate's test of a backward command, and `known_free()`
-says which ground a scan saw through, now or then. What the memory
-cannot know is anything that moved into that sector since: a person stepping behind the car
-is invisible until the rear sides see them. That is why a recovery backs up only along the
+10 cm, every other beam, with the odometry's pose then). The lidar sees 270 degrees: the
+sector behind the car is never in a scan, but it was in front of the car a moment ago.
+`behind()` hands those points back in the current lidar frame, for the gate's test of a
+backward command, and `known_free()` says which ground a scan saw through, now or then. What
+the memory cannot know is anything that moved into that sector since: a person stepping
+behind the car is invisible until the rear sides see them. That is why a recovery backs up only along the
 path it just drove, a bounded distance, at walking pace.
 
 Pure numpy; time comes in as the scans' timestamps.
@@ -99,9 +99,9 @@ class Odometry:
 
 
 class ScanMemory:
-    """What the car saw along the last `memory_m` it drove, in the odometry frame: a snapshot
-    at every place `_STEP_M` from the others, each the lidar's pose then, its usable points
-    and how far each beam reached (every other beam)."""
+    """What the car saw along the last `memory_m` it drove: a snapshot at every place
+    `_STEP_M` from the others, each the lidar's pose then (in the odometry frame), its usable
+    points as the lidar saw them and how far each beam reached (every other beam)."""
 
     def __init__(self, memory_m: float) -> None:
         self._memory_m = memory_m
