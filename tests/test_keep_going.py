@@ -216,8 +216,9 @@ def test_teleop_backing_up_with_its_nose_swinging_into_a_post_is_stopped():
 
 def test_a_car_boxed_in_stops_stuck_says_why_and_drives_when_the_way_opens():
     """Scenario: the car at rest, boxed in: a wall 0.27 m ahead of the lidar (6 cm from the
-    bumper, inside the gate's cushion) and the sides 0.3 m away, having driven nowhere (no ground behind it is known). Action: follow the
-    right wall for 3 s, then the wall ahead is taken away. Outcome: after `wait_s` the recovery
+    bumper, inside the gate's cushion) and the sides 0.3 m away, having driven nowhere (no
+    ground behind it is known). Action: follow the right wall for 3 s, then the wall ahead is
+    taken away. Outcome: after `wait_s` the recovery
     finds no arc forward and no room behind: a braking stop whose reason starts `stuck`, saying
     why; once the way has been open for `wait_s`, the car drives again."""
     config = parse_config({"preset": "best", "drive": {"side": "right", "speed_mps": 1.0,
@@ -302,20 +303,41 @@ def test_the_seed_parks_in_the_pocket_where_best_backs_out():
 # --- the at-rest false stop -----------------------------------------------------------------
 
 
+def starts_beside_a_wall(name: str, seed: int, noise_m: float, dropouts: float, speed_mps: float,
+                         desired_m: float, heading_deg: float, wall: list[list[float]]) -> RunResult:
+    """A sweep's wall-following run from rest beside its wall, for 3 s with noise seed `seed`."""
+    table = {"name": name, "duration_s": 3.0, "lidar": "UST-10LX", "seed": seed,
+             "sim": {"range_noise_m": noise_m, "dropout_fraction": dropouts},
+             "drive": {"mode": "wall_follow", "side": "left", "speed_mps": speed_mps,
+                       "desired_distance_m": desired_m},
+             "car": {"pose": [0.0, 0.0, heading_deg]}, "walls": [{"points": wall}]}
+    scenario = parse_scenario(table)
+    return LockStep(scenario, scenario.config(BASE)).run()
+
+
 @pytest.mark.parametrize("seed", [1891467495, 1, 2, 3, 4, 5])
 def test_a_car_at_rest_turned_toward_a_near_wall_drives_off_without_a_hold(seed: int):
     """Scenario: `racecar sweep --count 600 --seed 977`, run 407: the car at rest 0.3 m from
     a wall on its left, turned 6 degrees toward it, 2.7 cm of range noise, asked to follow
     it at 0.38 m. Outcome: it drives off with no stop at all (it used to be held by one
     noisy point in the at-rest test), for the run's own noise seed and five others."""
-    table = {"name": "407", "duration_s": 3.0, "lidar": "UST-10LX", "seed": seed,
-             "sim": {"range_noise_m": 0.0271, "dropout_fraction": 0.0167},
-             "drive": {"mode": "wall_follow", "side": "left", "speed_mps": 2.4611,
-                       "desired_distance_m": 0.3823},
-             "car": {"pose": [0.0, 0.0, 6.162]},
-             "walls": [{"points": [[-2.0, 0.3597], [30.8, -0.5442]]}]}
-    scenario = parse_scenario(table)
-    result = LockStep(scenario, scenario.config(BASE)).run()
+    result = starts_beside_a_wall("407", seed, 0.0271, 0.0167, 2.4611, 0.3823, 6.162,
+                                  [[-2.0, 0.3597], [30.8, -0.5442]])
+    assert not result.collided
+    assert result.safety_stops == 0
+    assert result.travel_m > 3.0
+
+
+@pytest.mark.parametrize("seed", [994875740, 1, 2, 3, 4, 5])
+def test_a_car_leaving_a_near_wall_is_not_stopped_by_the_noise_of_the_next_scans(seed: int):
+    """Scenario: `racecar sweep --count 20000 --seed 1`, run 14357: the car at rest 0.3 m
+    from a wall on its left, turned 10 degrees toward it, 2.6 cm of range noise, asked to
+    follow it at 0.38 m: it starts off turning away at full lock. Outcome: no stop at all
+    (it used to be stopped for 0.3 s as it left: one later scan's noisy point deeper than
+    the box it started with, then one scan that put the wall just outside the cushions and
+    ended its leaving), for the run's own noise seed and five others."""
+    result = starts_beside_a_wall("14357", seed, 0.0261, 0.0304, 3.27, 0.384, 6.835,
+                                  [[-2.0, 0.4073], [40.48, -1.7857]])
     assert not result.collided
     assert result.safety_stops == 0
     assert result.travel_m > 3.0

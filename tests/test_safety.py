@@ -274,6 +274,7 @@ def test_footprint_gate_never_passes_a_point_in_the_swept_footprint(data, speed,
 
 BARE_CAR = Footprint(0.21, 0.34, 0.14, 0.27, 0.325)
 TOLERANCE = 0.005  # safety.cushion_tolerance_m
+REST_NOISE = 0.03  # safety.rest_noise_m
 
 
 def brute_force_escape(x: float, y: float, box: Footprint, steering: float, reaction: float,
@@ -295,12 +296,14 @@ def brute_force_escape(x: float, y: float, box: Footprint, steering: float, reac
     return brute_force_swept(lx, ly, box, 0.0, braking, inset)
 
 
-def no_closer_box(depth: float) -> Footprint:
-    """Best's box, its cushions shrunk to leave a point `depth` deep in them TOLERANCE outside."""
+def no_closer_box(depth: float, front_depth: float | None = None) -> Footprint:
+    """Best's box, its cushions shrunk to leave a point `depth` deep in them TOLERANCE outside
+    (the front one to `front_depth`, if given)."""
     side = BEST_BOX.half_width_m - BARE_CAR.half_width_m
     front = BEST_BOX.front_m - BARE_CAR.front_m
+    front_depth = depth if front_depth is None else front_depth
     return BARE_CAR.expanded(min(side, max(depth * side - TOLERANCE, 0.0)),
-                             min(front, max(depth * front - TOLERANCE, 0.0)))
+                             min(front, max(front_depth * front - TOLERANCE, 0.0)))
 
 
 def cushion_depth_of(px: float, py: float) -> float:
@@ -318,7 +321,9 @@ def test_best_moves_only_with_a_clear_way_to_stop(data, speed, steering, measure
     arc over the whole stopping distance, or that arc over the reaction time (and the servo's
     time to straighten) and then straight ahead. Clear of the cushioned car, where the cushions
     hold nothing yet; else, at rest, of the car with its cushions shrunk to the deepest point
-    in them (less 5 mm): it starts only where nothing gets closer than that; moving, each point
+    in them (less 5 mm; at the sides each point counted `rest_noise_m` nearer, the front one
+    to the deepest as measured): it starts only where nothing gets closer than that; moving,
+    each point
     already in them against cushions shrunk to its own depth, the others against the full
     ones. Either way the bare car never moves when every way to brake would touch something."""
     angles = np.sort(np.array(data.draw(st.lists(st.floats(-2.3, 2.3), min_size=1, max_size=12))))
@@ -343,13 +348,17 @@ def test_best_moves_only_with_a_clear_way_to_stop(data, speed, steering, measure
     x, y = ranges * np.cos(angles), ranges * np.sin(angles)
     depths = [cushion_depth_of(px, py) for px, py in zip(x, y, strict=True)]
     deepest = min(depths)
+    # At rest, the side cushions relax for a wall within the range noise of them.
+    rest_deepest = min(cushion_depth_of(px, max(abs(py) - REST_NOISE, 0.0))
+                       for px, py in zip(x, y, strict=True))
     step = TOLERANCE / 0.09  # moving: depths are taken in steps of the tolerance
 
     def box_of(depth: float, strict: bool) -> Footprint:
+        if not moving:
+            return BEST_BOX if rest_deepest >= 1.0 else no_closer_box(rest_deepest,
+                                                                      min(deepest, 1.0))
         if deepest >= 1.0:
             return BEST_BOX
-        if not moving:
-            return no_closer_box(deepest)
         if depth >= 1.0:
             return BEST_BOX
         return no_closer_box(max(depth - step, 0.0) if strict else depth)

@@ -133,7 +133,8 @@ class Gate:
         # Cushion no closer: whether a forward command has been let through since the car was
         # last told to stop or back up (`_moving`), and whether the last one passed only with
         # the cushions relaxed while at rest, the car then leaving what was inside them
-        # (`_leaving`, until a step finds nothing inside them). `_relaxed` is this step's.
+        # (`_leaving`, until a step finds nothing within `rest_noise_m` of them). `_relaxed`
+        # is this step's.
         self._moving = False
         self._leaving = False
         self._rest_box: Footprint | None = None  # the relaxed box the car started from
@@ -229,6 +230,12 @@ class Gate:
                 self._relaxed = True
                 box = self._rest_box_for(depth, front_deepest)
                 hits = self._relaxed_hits(x, y, depth, arc, box)
+                if hits and box is not None and not self._at_rest:
+                    # Leaving: the box it started with ends at one scan's deepest point, and a
+                    # later scan's noise may reach deeper, the car turning away all the while.
+                    # A moving car's own rule then decides: no point goes deeper into the
+                    # cushions, none enters them.
+                    hits = self._relaxed_hits(x, y, depth, arc, None)
                 if not hits:
                     return 0
         if cfg.straight_escape and steering_rad != 0.0:
@@ -241,6 +248,14 @@ class Gate:
                 self._escape_rad = 0.0
                 return 0
         return hits
+
+    def _near_cushions(self, points: ScanPoints) -> bool:
+        """Whether a point lies inside the cushions, the side ones counted `rest_noise_m`
+        nearer."""
+        x, y = self._obstacle_points(points)
+        near_y = np.maximum(np.abs(y) - self._cfg.rest_noise_m, 0.0)
+        depth = cushion_depth(x, near_y, self._car, self._side_cushion_m, self._front_cushion_m)
+        return bool(np.nanmin(depth, initial=np.inf) < 1.0)
 
     def _escape_path(self, steering_rad: float, speed_mps: float, stop_m: float,
                      extra_m: float) -> tuple[float, float, float]:
@@ -320,7 +335,8 @@ class Gate:
         to the deepest as measured (`front_deepest`: the noise allowance is for a wall beside
         the car, never for what is ahead of it), so it may move where nothing gets closer
         than that point already is. Leaving the wall it started beside, the box stays the one
-        it started with: a new scan's noise neither stops it nor, scan by scan, lets it closer.
+        it started with, so scan by scan the noise does not let it closer; where a later
+        scan's noise reaches into that box, the moving car's rule decides (`_footprint_hits`).
         """
         if self._at_rest:
             self._rest_box = self._shrunk(float(np.nanmin(depth)), min(front_deepest, 1.0))
@@ -460,8 +476,11 @@ class Gate:
             return self._stop(steering if brake is None else brake, reason)
         self._last_speed_mps = wanted
         self._brake_steering_rad = self._escape_rad
-        # At rest (or leaving), a pass that needed the cushions relaxed starts the car leaving.
-        self._leaving = self._relaxed and (self._leaving or not self._moving or latched)
+        # At rest (or leaving), a pass that needed the cushions relaxed starts the car leaving;
+        # it has left once nothing is within the range noise of the cushions (as it started:
+        # one scan whose noise put the wall just outside them must not end it).
+        relaxed = self._relaxed or (self._leaving and self._near_cushions(points))
+        self._leaving = relaxed and (self._leaving or not self._moving or latched)
         self._moving = True
         if wanted < desired.speed_mps:
             return DriveCommand(wanted, steering, reason=StopReason.DETECTION_RANGE)
