@@ -221,9 +221,7 @@ class Gate:
                 # point counts the range noise nearer (the wall it belongs to may be that
                 # deep). Never for a car the gate holds: its release stays as strict, or each
                 # stop and release would let it the noise closer.
-                near_y = np.maximum(np.abs(y) - cfg.rest_noise_m, 0.0)
-                depth = cushion_depth(x, near_y, self._car, self._side_cushion_m,
-                                      self._front_cushion_m)
+                depth = self._noise_depth(x, y)
             if not (np.nanmin(depth) < 1.0 or (self._leaving and self._rest_box is not None)):
                 depth = None  # nothing inside the cushions: nothing to relax
             else:
@@ -249,12 +247,16 @@ class Gate:
                 return 0
         return hits
 
+    def _noise_depth(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Each point's depth in the cushions, those at the sides counted `rest_noise_m`
+        nearer (`cushion_depth`)."""
+        near_y = np.maximum(np.abs(y) - self._cfg.rest_noise_m, 0.0)
+        return cushion_depth(x, near_y, self._car, self._side_cushion_m, self._front_cushion_m)
+
     def _near_cushions(self, points: ScanPoints) -> bool:
         """Whether a point lies inside the cushions, the side ones counted `rest_noise_m`
         nearer."""
-        x, y = self._obstacle_points(points)
-        near_y = np.maximum(np.abs(y) - self._cfg.rest_noise_m, 0.0)
-        depth = cushion_depth(x, near_y, self._car, self._side_cushion_m, self._front_cushion_m)
+        depth = self._noise_depth(*self._obstacle_points(points))
         return bool(np.nanmin(depth, initial=np.inf) < 1.0)
 
     def _escape_path(self, steering_rad: float, speed_mps: float, stop_m: float,

@@ -15,8 +15,8 @@ sector behind the car is never in a scan, but it was in front of the car a momen
 `behind()` hands those points back in the current lidar frame, for the gate's test of a
 backward command, and `known_free()` says which ground a scan saw through, now or then. What
 the memory cannot know is anything that moved into that sector since: a person stepping
-behind the car is invisible until the rear sides see them. That is why a recovery backs up only along the
-path it just drove, a bounded distance, at walking pace.
+behind the car is invisible until the rear sides see them. That is why a recovery backs up
+only along the path it just drove, a bounded distance, at walking pace.
 
 Pure numpy; time comes in as the scans' timestamps.
 """
