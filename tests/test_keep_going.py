@@ -242,6 +242,40 @@ def test_a_car_boxed_in_stops_stuck_says_why_and_drives_when_the_way_opens():
 # --- the places the car used to park ----------------------------------------------------------
 
 
+class NothingBehind:
+    """What the car remembers behind it, for the recovery: nothing there, all ground known."""
+
+    def behind(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.empty(0), np.empty(0)
+
+    def known_free(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.ones(np.shape(x), dtype=bool)
+
+
+def test_a_car_boxed_in_by_the_windows_margin_alone_takes_a_leg_forwards():
+    """Scenario: the car has driven nothing (so it may not back up), a wall along its right
+    side 0.25 m from the lidar: inside the window's noise margin (0.26 m), outside the gate's
+    cushions (0.23 m), the gate holding the car. Action: the recovery, once the hold has
+    lasted `wait_s`. Outcome: a leg forwards at creep speed, turning away from the wall,
+    where it used to end `stuck: blocked ahead and behind` (the progress family's pocket runs:
+    a leg backwards, judged with the gate's box, had ended with a wall in that margin)."""
+    config = parse_config({"preset": "best"})
+    pipeline = Pipeline(config)
+    recovery = pipeline.recovery
+    assert recovery is not None
+    points = ScanPoints()
+    points.update(world_scan([((-0.3, -0.25), (6.0, -0.25))]))
+    odometry = Odometry(config.car.wheelbase_m, config.car.rear_axle_m)
+    wish = DriveCommand(1.0, 0.0)
+    command = None
+    for i in range(int(config.recovery.wait_s / 0.025) + 3):
+        command = recovery.step(wish, points, True, True, odometry, NothingBehind(), i * 0.025)
+    assert recovery.phase is Phase.TURN, recovery.reason
+    assert command is not None and not command.brake
+    assert command.speed_mps == config.recovery.creep_speed_mps
+    assert command.steering_rad > 0.0  # away from the wall, to the left
+
+
 def test_a_wall_that_steps_into_the_path_is_turned_at_in_time():
     """Scenario: the followed right wall, 0.5 m away, steps 0.7 m into the car's path 6 m
     ahead, at 1.5 m/s (the MIT basement's corridor). Outcome: no collision; the car is past

@@ -23,7 +23,10 @@ from that side, then creeping forward steered toward it, each leg on the arc tha
 most that way for its length and as far as that arc is clear, until the wish's own arc is clear far enough (the window's look ahead) to drive on. So a
 car in a pocket too small to turn in backs out and turns round; a car that turned too tight
 round a thin wall's tip backs off it and comes round wider. It never backs farther than it
-has driven forward, so it stays on ground its scans saw.
+has driven forward, so it stays on ground its scans saw. Forward legs keep the window's box
+clear (the gate's and a noise margin), backward legs the gate's, shrunk to what is already
+inside it; so a leg backwards may end with a wall in the forward legs' margin, and then, before
+the car is stuck, one leg forwards keeps only the gate's cushions, shrunk the same way.
 
 No I/O, no clock: time is the scans', distances the odometry's.
 """
@@ -39,7 +42,7 @@ from racecar.config import Config
 from racecar.control.arcs import arc_clearance_m, reversed_box, reversed_points
 from racecar.control.command import DriveCommand, StopReason
 from racecar.control.footprints import car_footprint, gate_footprint, pose_after_arc, relaxed_box
-from racecar.control.geometry import ScanPoints
+from racecar.control.geometry import Footprint, ScanPoints
 from racecar.control.odometry import Odometry
 from racecar.control.window import Window
 
@@ -94,6 +97,7 @@ class Recovery:
         self.legs = 0  # legs backwards in this attempt
         self._side = 1.0  # the turn's side: +1 swings the nose left, -1 right
         self._steering = 0.0
+        self._leg_box = self._window.box  # the box a forward leg keeps clear
 
     def step(self, wish: DriveCommand, points: ScanPoints, held: bool, at_rest: bool,
              odometry: Odometry, around: Surroundings, time_s: float) -> DriveCommand | None:
@@ -139,8 +143,9 @@ class Recovery:
             if held or backed_m >= room_m or clear < self._leg_stop_m(reverse=True):
                 return self._turn_forward(points, odometry, around)
             return DriveCommand(-self._cfg.reverse_speed_mps, self._steering)
-        # TURN: forward along the leg's arc, as far as it is clear.
-        clear = self._forward_clearance(points, self._steering, self._cfg.reverse_distance_m)
+        # TURN: forward along the leg's arc, as far as it is clear (of the box it began with).
+        clear = self._forward_clearance(points, self._steering, self._cfg.reverse_distance_m,
+                                        self._leg_box)
         if stalled or clear < self._leg_stop_m(reverse=False):
             return self._attempt_back(points, odometry, around)
         return DriveCommand(self._cfg.creep_speed_mps, self._steering)
@@ -212,11 +217,23 @@ class Recovery:
 
     def _turn_forward(self, points: ScanPoints, odometry: Odometry, around: Surroundings,
                       backed: bool = True) -> DriveCommand:
-        """A leg forwards, turning toward the turn's side as tightly as the room allows; if
-        there is no room ahead and the car could not back up either, it is stuck."""
-        clear = arc_clearance_m(points.x, points.y, self._window.box, self._arcs,
+        """A leg forwards, turning toward the turn's side as tightly as the room allows, clear
+        of the window's box. If there is none and the car could not back up either, a last
+        leg before it is stuck: one clear of the gate's cushions shrunk to what is already
+        inside them (the noise margin and the cushions given up to what is there, nothing
+        brought closer, as the gate lets a car at rest go). A leg backwards may end with a
+        wall inside the window's margin (its own box is the gate's, relaxed), and from there
+        no leg of the window's box begins."""
+        self._leg_box = self._window.box
+        clear = arc_clearance_m(points.x, points.y, self._leg_box, self._arcs,
                                 self._cfg.reverse_distance_m)
         steering = self._leg_arc(clear, self._side, reverse=False)
+        if steering is None and not backed:
+            self._leg_box = relaxed_box(points.x, points.y, self._car, self._box,
+                                        self._tolerance_m)
+            clear = arc_clearance_m(points.x, points.y, self._leg_box, self._arcs,
+                                    self._cfg.reverse_distance_m)
+            steering = self._leg_arc(clear, self._side, reverse=False)
         if steering is not None:
             self.phase, self._steering, self._start_m = Phase.TURN, steering, odometry.forward_m
             self.reason = (f"turning {self._side_name} (attempt {self.attempts} of "
@@ -280,8 +297,9 @@ class Recovery:
         steering = min(max(wish.steering_rad, self._lo), self._hi)
         return self._forward_clearance(points, steering, look) >= look
 
-    def _forward_clearance(self, points: ScanPoints, steering: float, limit_m: float) -> float:
-        box = self._window.box
+    def _forward_clearance(self, points: ScanPoints, steering: float, limit_m: float,
+                           box: Footprint | None = None) -> float:
+        box = self._window.box if box is None else box
         return float(arc_clearance_m(points.x, points.y, box, np.array([steering]),
                                      max(limit_m, 1e-3))[0])
 
