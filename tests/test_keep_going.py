@@ -218,9 +218,9 @@ def test_a_car_boxed_in_stops_stuck_says_why_and_drives_when_the_way_opens():
     """Scenario: the car at rest, boxed in: a wall 0.27 m ahead of the lidar (6 cm from the
     bumper, inside the gate's cushion) and the sides 0.3 m away, having driven nowhere (no
     ground behind it is known). Action: follow the right wall for 3 s, then the wall ahead is
-    taken away. Outcome: after `wait_s` the recovery
-    finds no arc forward and no room behind: a braking stop whose reason starts `stuck`, saying
-    why; once the way has been open for `wait_s`, the car drives again."""
+    taken away. Outcome: after `wait_s` the recovery finds no arc forward and no room behind:
+    a braking stop whose reason starts `stuck`, saying why; once the way has been open for
+    `wait_s`, the car drives again."""
     config = parse_config({"preset": "best", "drive": {"side": "right", "speed_mps": 1.0,
                                                        "desired_distance_m": 0.3}})
     pipeline = Pipeline(config)

@@ -225,15 +225,11 @@ class Recovery:
         wall inside the window's margin (its own box is the gate's, relaxed), and from there
         no leg of the window's box begins."""
         self._leg_box = self._window.box
-        clear = arc_clearance_m(points.x, points.y, self._leg_box, self._arcs,
-                                self._cfg.reverse_distance_m)
-        steering = self._leg_arc(clear, self._side, reverse=False)
+        steering = self._forward_leg(points)
         if steering is None and not backed:
             self._leg_box = relaxed_box(points.x, points.y, self._car, self._box,
                                         self._tolerance_m)
-            clear = arc_clearance_m(points.x, points.y, self._leg_box, self._arcs,
-                                    self._cfg.reverse_distance_m)
-            steering = self._leg_arc(clear, self._side, reverse=False)
+            steering = self._forward_leg(points)
         if steering is not None:
             self.phase, self._steering, self._start_m = Phase.TURN, steering, odometry.forward_m
             self.reason = (f"turning {self._side_name} (attempt {self.attempts} of "
@@ -242,6 +238,12 @@ class Recovery:
         if not backed:
             return self._give_up("blocked ahead and behind")
         return self._back(points, odometry, around)
+
+    def _forward_leg(self, points: ScanPoints) -> float | None:
+        """The forward leg's arc (`_leg_arc`) with `_leg_box` kept clear; None: no room."""
+        clear = arc_clearance_m(points.x, points.y, self._leg_box, self._arcs,
+                                self._cfg.reverse_distance_m)
+        return self._leg_arc(clear, self._side, reverse=False)
 
     def _leg_arc(self, clear: np.ndarray, side: float, reverse: bool) -> float | None:
         """Of the arcs with room for a leg (`clear`, per candidate arc), the one that turns the
