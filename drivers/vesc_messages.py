@@ -452,6 +452,16 @@ def _values_layout(firmware: Firmware, length: int) -> tuple[_ValuesField, ...]:
     return _MODERN_BASE + tuple(f for group in groups for f in group)
 
 
+# The daemon decodes a GET_VALUES reply every scan: the layout, its struct and its scales are
+# worked out once per layout (at most eight: legacy, or the modern lengths).
+@functools.cache
+def _values_decoder(legacy: bool, length: int) -> tuple[struct.Struct,
+                                                        tuple[tuple[str, float | None], ...]]:
+    layout = _LEGACY if legacy else _values_layout(FIRST_MODERN_FIRMWARE, length)
+    return (struct.Struct(">" + "".join(fmt for _, fmt, _ in layout)),
+            tuple((name, scale) for name, _, scale in layout))
+
+
 @dataclass(frozen=True, slots=True)
 class Values:
     """The COMM_GET_VALUES reply, in SI units; a field is None when the layout lacks it.
@@ -528,11 +538,9 @@ class Values:
             raise FramingError(f"GET_VALUES reply of {n} bytes, firmware {firmware} sends 56")
         if not is_legacy(firmware) and n not in MODERN_VALUES_LENGTHS and n < MODERN_VALUES_LENGTHS[-1]:
             raise FramingError(f"GET_VALUES reply of {n} bytes, expected one of {MODERN_VALUES_LENGTHS}")
-        layout = _values_layout(firmware, n)
-        raw = struct.unpack_from(">" + "".join(fmt for _, fmt, _ in layout), payload, 1)
-        decoded = {name: r if scale is None else r / scale
-                   for (name, _, scale), r in zip(layout, raw, strict=True)}
-        return cls(**decoded)
+        wire, fields_ = _values_decoder(is_legacy(firmware), min(n, MODERN_VALUES_LENGTHS[-1]))
+        return cls(**{name: r if scale is None else r / scale
+                      for (name, scale), r in zip(fields_, wire.unpack_from(payload, 1), strict=True)})
 
 
 Reply = FwVersion | Values

@@ -301,6 +301,21 @@ def test_past_the_tip_of_a_thin_wall_the_car_never_parks():
     assert run.drove_to_the_end
 
 
+def test_a_bend_toward_the_followed_wall_is_driven_round_without_a_stop():
+    """Scenario: a lane 3 m wide turns right through 90 degrees; the car follows the right
+    (inner) wall at 0.8 m, at 3.5 m/s. The bend's outer wall, ahead, used to read as an inside
+    corner joined to the followed wall, the wish was full lock left, away from the turn, and
+    the gate stopped the car in the bend (it then backed up and drove off the wrong way).
+    Outcome: no collision, no stop, the car round the bend and down the lane at the end."""
+    inner = [[-20.0, 0.0], [0.0, 0.0], [0.0, -30.0]]
+    outer = [[-20.0, 3.0], [3.0, 3.0], [3.0, -30.0]]
+    run = drive([inner, outer], [-18.0, 0.8, 0.0], "right", 3.5, 0.8, 12.0)
+    assert not run.result.collided
+    assert not run.reasons and run.phases == [Phase.DRIVE.value]
+    assert run.result.end_pose[1] < -15.0
+    assert run.drove_to_the_end
+
+
 def test_a_pocket_too_small_to_turn_in_is_backed_out_of():
     """Scenario: a dead-end corridor 1.4 m wide, narrower than the car's U-turn (about 2.3 m
     with its cushions), followed on the right at 0.5 m at 1.5 m/s. Outcome: the gate stops

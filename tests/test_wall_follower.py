@@ -115,6 +115,37 @@ def test_a_hall_is_no_corner_but_a_wall_ahead_is():
     assert corner is not None and corner.corner
 
 
+def test_a_bends_outer_wall_is_no_corner_but_the_followed_wall_turning_across_is():
+    """Scenario: a right-wall follower, 0.8 m from its wall, 3.5 m/s, in a lane 1.5 m wide that
+    turns right: the followed wall ends 1.5 m ahead and the bend's outer wall crosses the view
+    2.4 m ahead (Hockenheim's and Austin's bends, Montreal's hairpin). Action: estimate and
+    steer. Outcome: no corner (the outline breaks where the followed wall turns away), the
+    wall is the followed one (0.8 m, parallel), and the wish is not full lock away from the
+    turn; with the outline not checked (the seed's test) the bend reads as a corner and the
+    wish is full lock left. Where the followed wall itself turns across the path (an inside
+    corner), it is a corner as before."""
+    side = {"drive": {"side": "right", "desired_distance_m": 0.8, "speed_mps": 3.5}}
+    bend = [((-5.0, -0.8), (1.5, -0.8)), ((1.5, -0.8), (1.5, -6.0)),
+            ((-5.0, 0.7), (2.4, 0.7)), ((2.4, 0.7), (2.4, -6.0))]
+    inside = [((-5.0, -0.8), (2.4, -0.8)), ((2.4, -0.8), (2.4, 0.7)), ((-5.0, 0.7), (2.4, 0.7))]
+    checked, unchecked = follower("best", **side), follower(
+        "custom", **side, wall_follow={"corner_gap_m": 0.0})
+    for wf in (checked, unchecked):
+        wf.step(points_of(world_scan(bend)), 0.0, False, 3.5)
+    points = points_of(world_scan(bend, time_s=0.025, seq=1))
+    wish = checked.step(points, 0.025, False, 3.5)
+    wall_seen = checked.last
+    assert wall_seen is not None and not wall_seen.corner
+    assert wall_seen.distance_m == pytest.approx(0.8, abs=0.02)
+    assert abs(wall_seen.angle_rad) < 0.02
+    assert wish.steering_rad < 0.05
+    away = unchecked.step(points, 0.025, False, 3.5)
+    assert unchecked.last is not None and unchecked.last.corner
+    assert away.steering_rad == pytest.approx(STEERING[1])
+    corner = checked.estimate(points_of(world_scan(inside)))
+    assert corner is not None and corner.corner
+
+
 def test_the_side_away_from_the_wall_is_discarded():
     # A right wall nearer than the left one must not change the left wall's estimate.
     wf = follower("seed")

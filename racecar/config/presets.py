@@ -66,6 +66,11 @@ TABLE: tuple[Row, ...] = (
         "joined the fit and the car turned away into a gate stop: sweep (2000 cases, 600 "
         "wall-following) false stops 73 -> 24 (71 -> 14 in halls), 15 and 20 alike; Table I "
         "and the 45-degree and corner runs unchanged"),
+    Row("wall_follow.corner_gap_m",        0.0,       1.0,
+        "seed: any wall ahead is a corner; best: only one the outline joins to the followed "
+        "wall. A right-wall follower read a right bend's outer wall as a corner and asked for "
+        "full lock left, so the window turned right late, an arc at a time: at 3.5 m/s "
+        "Hockenheim right 0.873 -> 0.966 of the cruise distance, Austin left 0.911 -> 0.961"),
     Row("wall_follow.keep_fraction",       0.5,       0.8,
         "seed: unstated, 0.5 chosen (at a corner it drops every front point); best: keeps the "
         "nearer front points, so the fitted wall bends into the corner"),

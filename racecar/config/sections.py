@@ -134,6 +134,9 @@ class WallFollowConfig:
     corner_cone_deg: float = param(15.0, lo=1.0, hi=180.0,
                                    doc="half-angle about the heading of the ranges whose median "
                                        "tests for a corner, within the front third; 180 = all")
+    corner_gap_m: float = param(1.0, lo=0.0, hi=10.0,
+                                doc="a corner only where the outline from beside the car to "
+                                    "that cone has no wider gap; 0 = not checked")
     keep_fraction: float = param(0.8, lo=0.05, hi=1.0,
                                  doc="proportion of the chosen points kept, closest first")
     fit: FitMethod = param(FitMethod.TLS, doc="ols (the seed's y-on-x) or tls (orientation-free)")

@@ -5,7 +5,9 @@ Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by
   index, so 240 and 270 degree sensors slice alike); the side away from the wall discarded; a
   corner when the median range of the front third within `corner_cone_deg` of the heading (a
   wall coming into view ahead; 180 = the whole third, the seed's) is under `corner_factor` x
-  the desired distance; the whole front third joined to the side only at a corner; the
+  the desired distance, and (`corner_gap_m`) the outline from beside the car to that cone is
+  unbroken (else the wall ahead is a bend's or a hairpin's far wall, not the followed one
+  turning across the path); the whole front third joined to the side only at a corner; the
   closest `keep_fraction` of the chosen points kept (rounded up);
 - the fit: a least-squares line (`ols`, the seed's y-on-x, or `tls`, perpendicular distances),
   giving the distance from the lidar to the wall and the wall's angle;
@@ -104,6 +106,7 @@ class WallFollower:
         self._left_beams: slice | np.ndarray = slice(0, 0)
         self._right_beams: slice | np.ndarray = slice(0, 0)
         self._forward_mask = np.empty(0, dtype=bool)
+        self._toward_cone: slice | np.ndarray = slice(0, 0)
         self.last: WallEstimate | None = None
         self.mode = FollowMode.LOST
         # The search for a lost wall: how far it has gone (None: a wall is fitted), and the
@@ -132,6 +135,11 @@ class WallFollower:
         self._left_beams = beams_of(points.sin > 0.0)
         self._right_beams = beams_of(points.sin < 0.0)
         self._forward_mask = points.cos > 0.0
+        # From beside the car, on the followed side, to the corner cone, in beam order.
+        if self._side > 0:
+            self._toward_cone = beams_of((angles >= cone) & (angles <= 0.5 * math.pi))
+        else:
+            self._toward_cone = beams_of((angles <= -cone) & (angles >= -0.5 * math.pi))
         self._masks_angles = points.angles
 
     def estimate(self, points: ScanPoints) -> WallEstimate | None:
@@ -139,8 +147,10 @@ class WallFollower:
         self._refresh_masks(points)
         usable = points.usable
         front = points.r[self._cone_mask & usable]
-        desired = self._drive.desired_distance_m
-        corner = front.size > 0 and median(front) < self._wall.corner_factor * desired
+        near = self._wall.corner_factor * self._drive.desired_distance_m
+        # The median is never below the nearest: with nothing nearer, no partition is needed.
+        corner = (front.size > 0 and float(front.min()) < near and median(front) < near
+                  and (self._wall.corner_gap_m <= 0.0 or self._unbroken_to_ahead(points)))
         chosen = ((self._joined_mask if corner else self._side_mask) & usable).nonzero()[0]
         keep = math.ceil(self._wall.keep_fraction * chosen.size)
         if keep < chosen.size:
@@ -151,6 +161,20 @@ class WallFollower:
         nx, ny, d = line
         return WallEstimate(d, wall_angle(nx, ny), d + self._wall.lookahead_m * nx, corner,
                             int(chosen.size))
+
+    def _unbroken_to_ahead(self, points: ScanPoints) -> bool:
+        """Whether the scan's outline runs unbroken from beside the car, on the followed side,
+        to the corner cone: no two neighbouring points `corner_gap_m` apart. Unbroken, the
+        wall ahead is the followed wall turning across the path (an inside corner). Broken,
+        the followed wall bends or ends toward its own side, and the wall ahead is another
+        one (a bend's outer wall, the far side of a hairpin): fitting the two as one wall
+        would read the bend as a corner the other way and steer away from the turn."""
+        x, y = points.xy[:, self._toward_cone]
+        seen = np.isfinite(x)
+        x, y = x[seen], y[seen]
+        if x.size < 2:
+            return True
+        return not bool((np.hypot(np.diff(x), np.diff(y)) > self._wall.corner_gap_m).any())
 
     def step(self, points: ScanPoints, time_s: float, held: bool,
              speed_mps: float | None = None) -> DriveCommand:
