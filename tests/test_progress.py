@@ -329,6 +329,32 @@ def test_a_stop_is_false_only_where_nothing_was_in_the_way_of_the_path_asked() -
     assert false_stop_times(_trace((4.5, 0.0, 0.0), 2.0, 0.0), asked, hall, BEST, 0.01) == [0.025]
 
 
+def test_a_stop_braking_from_a_faster_speed_the_gate_measured_is_not_false() -> None:
+    """Scenario: the car brakes from 2.6 to 2.0 m/s over 0.1 s (the telemetry's timeout) in
+    the hall, the window having asked for 2.0 m/s, and the gate stops it 1 m short of the wall
+    across. Outcome: not a false stop. From 2.0 m/s the stopping path (0.52 m) ends 0.18 m
+    short of the wall, but the gate may judge by the VESC's measured speed, up to 0.1 s old,
+    and from 2.6 m/s the path reaches the wall; the same stop with the car at 2.0 m/s all the
+    while is false."""
+    hall = World([((-5.0, -3.0), (30.0, -3.0)), ((-5.0, 3.0), (30.0, 3.0)),
+                  ((6.0, -3.0), (6.0, 3.0))], [])
+    n = 5
+    col = lambda *v: np.array(v, dtype=float)  # noqa: E731
+
+    def braking(speeds: np.ndarray) -> Trace:
+        return Trace(time_s=0.025 * np.arange(n), x_m=np.full(n, 5.0), y_m=np.zeros(n),
+                     heading_rad=np.zeros(n), speed_mps=speeds,
+                     wall_distance_m=np.full(n, math.inf), clearance_m=np.ones(n),
+                     command_speed_mps=col(2.0, 2.0, 2.0, 2.0, 0.0),
+                     command_steering_rad=np.zeros(n), stop=np.arange(n) == n - 1,
+                     reason=np.array(["", "", "", "", "path"]))
+
+    asked = np.tile([2.0, 0.0], (n, 1))
+    assert false_stop_times(braking(col(2.6, 2.45, 2.3, 2.15, 2.0)), asked, hall, BEST,
+                            0.01) == []
+    assert false_stop_times(braking(np.full(n, 2.0)), asked, hall, BEST, 0.01) == [0.1]
+
+
 def test_the_bound_is_the_closed_form_on_a_circle() -> None:
     # From rest at 3 m/s^2 to v = min(cruise, sqrt(a_lat r)), then v: v T - v^2 / 2a.
     a = np.linspace(0.0, 2 * math.pi, 720, endpoint=False)

@@ -30,8 +30,9 @@ Judged per run, from the trace (one row a scan) and the world's truth:
   its cushions, `racecar.control.footprints.gate_footprint`) moved along the arc the gate was
   asked for at that scan (the pipeline's desired command, its steering clipped to the servo's
   range as the gate clips it), over the gate's own stopping distance from the fastest of the
-  true speed, the speed asked and the last speed let through (the longest path the gate may
-  have tested), stays farther from every wall than NOISE_SIGMAS of the run's range noise
+  speed asked, the last speed let through and the true speed over the telemetry's timeout
+  before the stop (the longest path the gate may have tested: it may judge by a measured
+  speed that old), stays farther from every wall than NOISE_SIGMAS of the run's range noise
   plus FALSE_STOP_TOLERANCE_M. Stops for other reasons (`no_wall`,
   `stuck`, `detection_range`, `no_data`) are counted by reason, never as false. (The trace
   holds only the gate's answer; the run is `racecar.sim.runner.LockStep` keeping the desired
@@ -217,9 +218,13 @@ def false_stop_times(trace: Trace, asked: np.ndarray, world: World, config: Conf
     for i in stop_starts(trace.stop):
         if reason_key(str(trace.reason[i])) not in OBSTACLE_REASONS:
             continue
-        # The longest path the gate may have tested: from the fastest of the true speed, the
-        # speed asked and the last one let through.
-        speed = max(abs(float(trace.speed_mps[i])), float(asked[i, 0]),
+        # The longest path the gate may have tested: from the fastest of the speed asked, the
+        # last one let through and the true speed, now or up to the telemetry's timeout
+        # before (the gate may judge by the VESC's measured speed, that old: braking, the car
+        # was faster then).
+        t = float(trace.time_s[i])
+        recent = (trace.time_s >= t - config.vesc.telemetry_timeout_s) & (trace.time_s <= t)
+        speed = max(float(np.abs(trace.speed_mps[recent]).max()), float(asked[i, 0]),
                     float(trace.command_speed_mps[i - 1]) if i > 0 else 0.0)
         reach = stopping_distance_m(speed, config.safety)
         if asked[i, 0] < 0.0:  # backing up: the path swept backwards
