@@ -6,7 +6,8 @@ driven from the centre line's first point heading toward the next, following eit
     .venv/bin/python benchmarks/tracks.py DIR --tracks Spielberg Monza --speeds 2 --duration 20
     options: --sides left right, --desired M ..., --speeds MPS ..., --duration S,
              --tracks NAME ..., --limit N (the first N tracks), --preset NAME,
-             --set KEY=VALUE, --out FILE (one JSON row a run), --markdown FILE, --workers N
+             --set KEY=VALUE, --out FILE (one JSON row a run), --markdown FILE, --workers N,
+             --rows FILE (report an earlier --out, run nothing)
 
 For each track, wall, desired distance (default 0.5 0.8 1.0 m) and speed (default 2 3.5 5 m/s)
 one run of `--duration` s (default 60), on `--workers` processes (default 2), judged as the
@@ -19,9 +20,11 @@ braking limits, never above the cruise speed; its share (driven / bound) tells a
 shortfall from what the track allows at that speed.
 
 Prints a line a run (as it finishes, in order), then a table per run, then the summary as a
-markdown table a docs page can include (a row per track, with the bound's own share of the
-cruise distance at each speed, and the total; `--markdown FILE` also writes it there), and one
-JSON line last. A map without a centre line beside it, or that cannot be read, or where the car
+markdown table (a row per track, with the bound's own share of the cruise distance at each
+speed, and the total), and one JSON line last. `--markdown FILE` writes the measured section of
+a docs page there: the commit, the verdicts, a table by desired distance and speed, and the one
+by track (the docs' Race tracks page includes it). `--rows FILE` runs nothing: it reports the
+rows an earlier run wrote with `--out` (each stamped with its commit), the page included. A map without a centre line beside it, or that cannot be read, or where the car
 does not fit at the line's first point, is named on stderr and skipped. The maps are read where
 they are: nothing is copied (f1tenth_racetracks is GPL-3; keep it out of the repository). The
 sensor is the simulator's default (1 cm range noise, no dropouts). Exit 0 when no run collided
@@ -33,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -87,19 +91,38 @@ def _share(travel: float, of: float) -> float:
     return round(travel / of, 4) if of > 0 else math.nan
 
 
-def figures(runs: Sequence[ProgressOutcome]) -> dict[str, Any]:
+def figures(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Runs, collisions, runs parked for good (and of those, with a way on), stuck, false
     stops, and the shares of the cruise distance and of the bound driven, over all of `runs`
-    together."""
-    travel = sum(o.travel_m for o in runs)
-    return {"runs": len(runs), "collisions": sum(o.collided for o in runs),
-            "parked_for_good": sum(o.parked_for_good for o in runs),
-            "parked_with_a_way_on": sum(o.parked_for_good and o.way_on for o in runs),
-            "stuck": sum(o.stuck for o in runs),
-            "false_stops": sum(o.false_stop for o in runs),
-            "share_of_cruise_distance": _share(travel, sum(o.speed_mps * o.duration_s
-                                                           for o in runs)),
-            "share_of_bound": _share(travel, sum(o.bound_m for o in runs))}
+    (rows as `--out` writes them) together."""
+    travel = sum(r["travel_m"] for r in runs)
+    return {"runs": len(runs), "collisions": sum(r["collided"] for r in runs),
+            "parked_for_good": sum(r["parked_for_good"] for r in runs),
+            "parked_with_a_way_on": sum(r["parked_for_good"] and r["way_on"] for r in runs),
+            "stuck": sum(r["stuck"] for r in runs),
+            "false_stops": sum(r["false_stop"] for r in runs),
+            "share_of_cruise_distance": _share(travel, sum(r["speed_mps"] * r["duration_s"]
+                                                           for r in runs)),
+            "share_of_bound": _share(travel, sum(r["bound_m"] for r in runs))}
+
+
+def row_track(row_: dict[str, Any]) -> str:
+    """The track a row ran on (its scenario's name: "INDEX: TRACK SIDE ...")."""
+    return str(row_["scenario"]["name"]).split(": ", 1)[1].split()[0]
+
+
+def per_track_figures(rows: Sequence[dict[str, Any]],
+                      speeds: Sequence[float]) -> dict[str, dict[str, Any]]:
+    """`figures` per track, in the rows' order, with the bound's share of the cruise distance
+    at each speed (the same for every run of a track at that speed)."""
+    names = list(dict.fromkeys(row_track(r) for r in rows))
+    out = {}
+    for name in names:
+        mine = [r for r in rows if row_track(r) == name]
+        bound = {str(v): _share(next(r["bound_m"] for r in mine if r["speed_mps"] == round(v, 4)),
+                                v * mine[0]["duration_s"]) for v in speeds}
+        out[name] = figures(mine) | {"bound_of_cruise": bound}
+    return out
 
 
 def run_name(case: ProgressCase) -> str:
@@ -150,17 +173,66 @@ def _summary_row(name: str, f: dict[str, Any]) -> list[str]:
             f"{f['share_of_cruise_distance']:.3f}", f"{f['share_of_bound']:.3f}"]
 
 
-def summary_table(names: Sequence[str], per_track: dict[str, dict[str, Any]],
-                  total: dict[str, Any], speeds: Sequence[float]) -> str:
+def summary_table(per_track: dict[str, dict[str, Any]], total: dict[str, Any],
+                  speeds: Sequence[float]) -> str:
     """A row per track and the total: runs, collided, parked for good (with a way on), stuck,
     false stops, the shares of the cruise distance and of the bound driven, and the bound's
     share of the cruise distance at each speed."""
     head = ["track", "runs", "collided", "parked for good", "parked, way on", "stuck",
             "false stops", "of cruise", "of bound", *(f"bound at {v:g} m/s" for v in speeds)]
-    rows = [_summary_row(n, per_track[n])
-            + [f"{per_track[n]['bound_of_cruise'][str(v)]:.2f}" for v in speeds] for n in names]
+    rows = [_summary_row(n, f) + [f"{f['bound_of_cruise'][str(v)]:.2f}" for v in speeds]
+            for n, f in per_track.items()]
     rows.append(_summary_row("**total**", total) + ["-"] * len(speeds))
     return markdown_table(head, rows)
+
+
+def by_speed_table(rows: Sequence[dict[str, Any]]) -> str:
+    """A row per desired distance and speed: the verdicts, the share of the cruise distance
+    (mean and lowest), the runs at 0.9 of it or more, and the bound's own share."""
+    head = ["desired, m", "speed, m/s", "runs", "collided", "parked for good", "stuck",
+            "false stops", "of cruise, mean", "lowest", "at 0.90 or more",
+            "the bound's share, mean"]
+    out = []
+    for d, v in sorted({(r["desired_m"], r["speed_mps"]) for r in rows}):
+        mine = [r for r in rows if (r["desired_m"], r["speed_mps"]) == (d, v)]
+        f, shares = figures(mine), [r["cruise_share"] for r in mine]
+        out.append([f"{d:g}", f"{v:g}", str(f["runs"]), str(f["collisions"]),
+                    str(f["parked_for_good"]), str(f["stuck"]), str(f["false_stops"]),
+                    f"{sum(shares) / len(shares):.3f}", f"{min(shares):.3f}",
+                    str(sum(x >= 0.9 for x in shares)),
+                    f"{sum(r['bound_m'] / (v * r['duration_s']) for r in mine) / len(mine):.3f}"])
+    return markdown_table(head, out)
+
+
+def commit() -> str:
+    """The short commit of the checkout the benchmark runs from ("unknown" outside git)."""
+    try:
+        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=Path(__file__).resolve().parent, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return done.stdout.strip() or "unknown"
+
+
+def page(rows: Sequence[dict[str, Any]], preset: str, speeds: Sequence[float],
+         stamp: str) -> str:
+    """The measured section of a docs page: what was run, at which commit, the verdicts, a
+    table by desired distance and speed, and the table by track."""
+    per_track, total = per_track_figures(rows, speeds), figures(rows)
+    seconds = "/".join(f"{d:g}" for d in sorted({r["duration_s"] for r in rows}))
+    what = (f"Measured at commit `{stamp}`, preset `{preset}`, {seconds} s a run, from each "
+            f"centre line's first point heading along it: {len(per_track)} tracks, "
+            f"{total['runs']} runs. The bound is the distance a car could cover along the "
+            "centre line at its lateral-acceleration and braking limits "
+            "(`racecar/sweep/speed_profile.py`).")
+    verdicts = (f"{total['runs']} runs: {total['collisions']} collided, "
+                f"{total['parked_for_good']} parked for good ({total['parked_with_a_way_on']} "
+                f"with a way on), {total['stuck']} stuck, {total['false_stops']} with a false "
+                f"stop; driven {total['share_of_cruise_distance']:.3f} of the cruise distance, "
+                f"{total['share_of_bound']:.3f} of the bound.")
+    return "\n".join([what, "", verdicts, "", by_speed_table(rows), "",
+                      "By track, every wall, distance and speed together:", "",
+                      summary_table(per_track, total, speeds), ""])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,8 +250,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, metavar="FILE", help="write one JSON row a run")
     parser.add_argument("--markdown", type=Path, metavar="FILE",
-                        help="also write the summary table there")
+                        help="also write the docs page's measured section there")
+    parser.add_argument("--rows", type=Path, metavar="FILE",
+                        help="run nothing: report the rows a run wrote with --out")
     args = parser.parse_args(argv)
+    if args.rows is not None:
+        rows = [json.loads(line) for line in args.rows.read_text(encoding="utf-8").splitlines()
+                if line.strip()]
+        if not rows:
+            print(f"tracks: {args.rows}: no rows", file=sys.stderr)
+            return 2
+        speeds = sorted({r["speed_mps"] for r in rows})
+        return report(rows, speeds, args.preset or "best", args.markdown, {"rows": str(args.rows)})
     try:
         if args.workers < 1 or (args.limit is not None and args.limit < 1):
             raise ConfigError("--workers and --limit must be at least 1")
@@ -207,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tracks: {line}", file=sys.stderr)
     named = make_cases(tracks, args.sides, args.desired, args.speeds, args.duration, config)
     cases = [c for _, c in named]
-    started = time.perf_counter()
+    started, stamp = time.perf_counter(), commit()
     progress = Progress(len(cases))
     outcomes: list[ProgressOutcome] = []
     out = args.out.open("w", encoding="utf-8") if args.out else None
@@ -216,38 +298,41 @@ def main(argv: list[str] | None = None) -> int:
         for c, o in zip(done, chunk, strict=True):
             print(run_line(c, o), flush=True)  # type: ignore[arg-type]
         if out:
-            out.write("".join(json.dumps(row(c, o)) + "\n" for c, o in zip(done, chunk)))
+            out.write("".join(json.dumps({"commit": stamp, **row(c, o)}) + "\n"
+                              for c, o in zip(done, chunk)))
         outcomes += chunk  # type: ignore[arg-type]
         progress(len(outcomes))
     if out:
         out.close()
     seconds = round(time.perf_counter() - started, 1)
-    names = [track_name(t) for t in tracks]
-    per_track = {}
-    for name in names:
-        mine = [(c, o) for (n, c), o in zip(named, outcomes, strict=True) if n == name]
-        bound = {str(v): _share(next(c.bound_m for c, _ in mine if c.speed_mps == round(v, 4)),
-                                v * args.duration) for v in args.speeds}
-        per_track[name] = figures([o for _, o in mine]) | {"bound_of_cruise": bound}
-    total = figures(outcomes)
     print(f"\ntracks: {len(tracks)} tracks under {args.folder}, {len(cases)} runs of "
           f"{args.duration:g} s ({', '.join(args.sides)} wall; {args.desired} m; "
           f"{args.speeds} m/s), config {source} (preset {config.preset.value}), "
           f"{args.workers} workers, {seconds:.0f} s\n")
     print(run_table(cases, outcomes) + "\n")
-    markdown = summary_table(names, per_track, total, args.speeds)
-    print(markdown + "\n")
-    if args.markdown:
-        args.markdown.write_text(markdown + "\n", encoding="utf-8")
+    rows = [{"commit": stamp, **row(c, o)} for c, o in zip(cases, outcomes, strict=True)]
+    return report(rows, args.speeds, config.preset.value, args.markdown,
+                  {"folder": str(args.folder), "set": args.set, "duration_s": args.duration,
+                   "sides": args.sides, "desired_m": args.desired, "skipped": skipped,
+                   "seconds": seconds})
+
+
+def report(rows: Sequence[dict[str, Any]], speeds: Sequence[float], preset: str,
+           markdown: Path | None, extra: dict[str, Any]) -> int:
+    """Print the table by track and the total, write the docs page's section to `markdown`,
+    print the JSON line; exit 0 when no run collided or parked for good, else 1."""
+    per_track, total = per_track_figures(rows, speeds), figures(rows)
+    print(summary_table(per_track, total, speeds) + "\n")
+    if markdown:
+        stamp = str(rows[0].get("commit", "unknown"))
+        markdown.write_text(page(rows, preset, speeds, stamp), encoding="utf-8")
     print(f"total: {total['runs']} runs, {total['collisions']} collided, "
           f"{total['parked_for_good']} parked for good ({total['parked_with_a_way_on']} with a "
           f"way on), {total['stuck']} stuck, {total['false_stops']} with a false stop; driven "
           f"{total['share_of_cruise_distance']:.3f} of the cruise distance, "
           f"{total['share_of_bound']:.3f} of the bound")
-    print(json.dumps({"folder": str(args.folder), "preset": config.preset.value,
-                      "set": args.set, "duration_s": args.duration, "sides": args.sides,
-                      "desired_m": args.desired, "speeds_mps": args.speeds, **total,
-                      "tracks": per_track, "skipped": skipped, "seconds": seconds}))
+    print(json.dumps({**extra, "preset": preset, "speeds_mps": list(speeds), **total,
+                      "tracks": per_track}))
     return 0 if total["collisions"] == total["parked_for_good"] == 0 else 1
 
 

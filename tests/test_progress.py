@@ -428,10 +428,10 @@ def test_the_track_benchmark_drives_a_folder_of_tracks_and_skips_what_it_cannot(
     _ring(folder / "Bare" / "Bare_map.yaml")  # a map without a centre line
     _ring(folder / "Zed" / "Zed_map.yaml")  # a second track, past --limit 1
     _write_centerline(folder / "Zed" / "Zed_centerline.csv", lane)
-    summary = tmp_path / "summary.md"
+    summary, rows = tmp_path / "summary.md", tmp_path / "rows.jsonl"
     code = tracks.main([str(folder), "--sides", "left", "--desired", "0.8", "--speeds", "1.5",
                         "--duration", "12", "--workers", "1", "--limit", "1",
-                        "--markdown", str(summary)])
+                        "--markdown", str(summary), "--out", str(rows)])
     out, err = capsys.readouterr()
     assert "Lost_map.yaml: skipped: map:" in err and "Lost_map.png: no such file" in err
     assert "Bare_map.yaml: skipped: no Bare_centerline.csv" in err
@@ -445,12 +445,22 @@ def test_the_track_benchmark_drives_a_folder_of_tracks_and_skips_what_it_cannot(
     assert 0.85 < result["share_of_cruise_distance"] <= result["share_of_bound"] + 0.02
     assert result["tracks"]["Ring"]["bound_of_cruise"]["1.5"] == pytest.approx(
         (1.5 * 12 - 1.5**2 / 6) / 18, abs=0.01)
-    # The summary, as a markdown table a docs page includes: a row per track and the total.
-    table = summary.read_text().splitlines()
-    assert table[0].startswith("| track | runs | collided | parked for good |")
-    assert set(table[1]) <= set("|-:") and len(table) == 4
-    assert table[2].startswith("| Ring | 1 | 0 | 0 | 0 | 0 | 0 | 0.9")
-    assert table[3].startswith("| **total** | 1 |") and "\n".join(table) in out
+    # The docs page's measured section: the commit, the verdicts, a table by distance and
+    # speed, and the one by track that the run printed (a row per track and the total).
+    text = summary.read_text()
+    lines = text.splitlines()
+    assert lines[0].startswith("Measured at commit `") and "1 tracks, 1 runs" in lines[0]
+    assert lines[2].startswith("1 runs: 0 collided, 0 parked for good")
+    (speed_row,) = [x for x in lines if x.startswith("| 0.8 | 1.5 | 1 | 0 | 0 | 0 | 0 | 0.9")]
+    assert speed_row.split(" | ")[-2] == "1"  # the one run drove 0.90 or more of cruise
+    by_track = lines[lines.index("By track, every wall, distance and speed together:") + 2:]
+    assert by_track[0].startswith("| track | runs | collided | parked for good |")
+    assert by_track[2].startswith("| Ring | 1 | 0 | 0 | 0 | 0 | 0 | 0.9")
+    assert by_track[3].startswith("| **total** | 1 |") and "\n".join(by_track[:4]) in out
+    # --rows reports that run again from its rows, running nothing: the same page.
+    again = tmp_path / "again.md"
+    assert tracks.main([str(folder), "--rows", str(rows), "--markdown", str(again)]) == 0
+    assert again.read_text() == text
     # --tracks picks by name, and a name that is not there is an error.
     assert tracks.main([str(folder), "--tracks", "Nowhere", "--workers", "1"]) == 2
     assert "--tracks: no usable track Nowhere" in capsys.readouterr().err
