@@ -24,8 +24,9 @@ markdown table (a row per track, with the bound's own share of the cruise distan
 speed, and the total), and one JSON line last. `--markdown FILE` writes the measured section of
 a docs page there: the commit, the verdicts, a table by desired distance and speed, and the one
 by track (the docs' Race tracks page includes it). `--rows FILE` runs nothing: it reports the
-rows an earlier run wrote with `--out` (each stamped with its commit), the page included. A map without a centre line beside it, or that cannot be read, or where the car
-does not fit at the line's first point, is named on stderr and skipped. The maps are read where
+rows an earlier run wrote with `--out` (each stamped with its commit), the page included. A
+map without a centre line beside it, or that cannot be read, or where the car does not fit at
+the line's first point, is named on stderr and skipped. The maps are read where
 they are: nothing is copied (f1tenth_racetracks is GPL-3; keep it out of the repository). The
 sensor is the simulator's default (1 cm range noise, no dropouts). Exit 0 when no run collided
 or parked for good, 1 when one did, 2 when there was nothing to run.
@@ -292,14 +293,16 @@ def main(argv: list[str] | None = None) -> int:
     started, stamp = time.perf_counter(), commit()
     progress = Progress(len(cases))
     outcomes: list[ProgressOutcome] = []
+    rows: list[dict[str, Any]] = []  # as --out writes them, each stamped with the commit
     out = args.out.open("w", encoding="utf-8") if args.out else None
     for chunk in iter_outcomes(cases, config_table(config), args.workers):
         done = cases[len(outcomes):len(outcomes) + len(chunk)]
         for c, o in zip(done, chunk, strict=True):
             print(run_line(c, o), flush=True)  # type: ignore[arg-type]
+        fresh = [{"commit": stamp, **row(c, o)} for c, o in zip(done, chunk, strict=True)]
         if out:
-            out.write("".join(json.dumps({"commit": stamp, **row(c, o)}) + "\n"
-                              for c, o in zip(done, chunk)))
+            out.write("".join(json.dumps(r) + "\n" for r in fresh))
+        rows += fresh
         outcomes += chunk  # type: ignore[arg-type]
         progress(len(outcomes))
     if out:
@@ -310,7 +313,6 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.speeds} m/s), config {source} (preset {config.preset.value}), "
           f"{args.workers} workers, {seconds:.0f} s\n")
     print(run_table(cases, outcomes) + "\n")
-    rows = [{"commit": stamp, **row(c, o)} for c, o in zip(cases, outcomes, strict=True)]
     return report(rows, args.speeds, config.preset.value, args.markdown,
                   {"folder": str(args.folder), "set": args.set, "duration_s": args.duration,
                    "sides": args.sides, "desired_m": args.desired, "skipped": skipped,

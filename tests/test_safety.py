@@ -324,7 +324,8 @@ def test_best_moves_only_with_a_clear_way_to_stop(data, speed, steering, measure
     in them (less 5 mm; at the sides each point counted `rest_noise_m` nearer, the front one
     to the deepest as measured): it starts only where nothing gets closer than that; moving,
     each point already in them against cushions shrunk to its own depth, the others against
-    the full ones. Either way the bare car never moves when every way to brake would touch something."""
+    the full ones. Either way the bare car never moves when every way to brake would touch
+    something."""
     angles = np.sort(np.array(data.draw(st.lists(st.floats(-2.3, 2.3), min_size=1, max_size=12))))
     ranges = np.array(data.draw(st.lists(st.floats(0.05, 3.0), min_size=angles.size,
                                          max_size=angles.size)))

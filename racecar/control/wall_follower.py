@@ -136,10 +136,8 @@ class WallFollower:
         self._right_beams = beams_of(points.sin < 0.0)
         self._forward_mask = points.cos > 0.0
         # From beside the car, on the followed side, to the corner cone, in beam order.
-        if self._side > 0:
-            self._toward_cone = beams_of((angles >= cone) & (angles <= 0.5 * math.pi))
-        else:
-            self._toward_cone = beams_of((angles <= -cone) & (angles >= -0.5 * math.pi))
+        toward = self._side * angles
+        self._toward_cone = beams_of((toward >= cone) & (toward <= 0.5 * math.pi))
         self._masks_angles = points.angles
 
     def estimate(self, points: ScanPoints) -> WallEstimate | None:
