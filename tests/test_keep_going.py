@@ -32,6 +32,9 @@ from racecar.control.recovery import Phase
 from racecar.control.window import Window
 from racecar.sim.runner import LockStep, RunResult
 from racecar.sim.scenario import parse_scenario
+from racecar.sweep.progress import draw_progress_case
+from racecar.sweep.progress_judge import run_progress_case
+from racecar.sweep.runner import config_table
 
 REPO = Path(__file__).resolve().parent.parent
 BASE = tomllib.loads((REPO / "config.toml").read_text())
@@ -145,6 +148,24 @@ def test_the_speed_is_for_the_arc_the_window_hands_on_not_the_wishs():
                      / max(abs(math.tan(shaped.steering_rad)), 1e-9))
     assert shaped.speed_mps <= turn + 1e-9
     assert shaped.speed_mps > full_lock
+
+
+def test_a_car_speeding_up_toward_a_wall_asks_only_for_what_the_arcs_clearance_allows():
+    """Scenario: the follower wishes 3 m/s straight on (with the window on, it leaves the free
+    way ahead to the window); the car is at 0.2 m/s, a wall across the path 1.5 m ahead.
+    Outcome: the wish's arc is clear for what 0.2 m/s needs, but the window hands on only the
+    speed whose horizon fits in the arc's clearance; with the wall 6 m ahead, all of 3 m/s."""
+    config = parse_config({"preset": "best"})
+    window = Window(config, STEERING)
+    lane = [((-5.0, 1.5), (30.0, 1.5)), ((-5.0, -1.5), (30.0, -1.5))]
+    for ahead_m, expected in ((1.5, None), (6.0, 3.0)):
+        points = ScanPoints()
+        points.update(world_scan(lane + [((ahead_m, -1.5), (ahead_m, 1.5))]))
+        shaped = Window(config, STEERING).shape(DriveCommand(3.0, 0.0), points, 0.0, 0.2)
+        clear = arc_clearance_m(points.x, points.y, window.box, np.array([0.0]), 3.0)[0]
+        assert shaped.steering_rad == 0.0
+        assert shaped.speed_mps == pytest.approx(expected or float(window.speeds_for(clear)))
+    assert 0.3 < float(window.speeds_for(1.5 - 0.21 - 0.13)) < 3.0  # the first one's: slower
 
 
 def test_the_seed_has_neither_the_window_nor_the_recovery():
@@ -316,17 +337,59 @@ def test_a_bend_toward_the_followed_wall_is_driven_round_without_a_stop():
     assert run.drove_to_the_end
 
 
+def hairpin(outer_m: float) -> list[list[list[float]]]:
+    """A thin dividing wall along y = 0 ending at the origin, and round its tip a wall
+    `outer_m` away: two lanes `outer_m` wide joined by a half circle (Montreal's last hairpin,
+    rounder)."""
+    turn = [[outer_m * math.cos(a), outer_m * math.sin(a)]
+            for a in np.linspace(0.5 * math.pi, -0.5 * math.pi, 37)]
+    return [[[-20.0, 0.0], [0.0, 0.0]], [[-20.0, outer_m], *turn, [-20.0, -outer_m]]]
+
+
+@pytest.mark.parametrize("outer_m,side,distance_m", [(2.0, "left", 0.8), (2.2, "right", 1.0)])
+def test_a_hairpin_round_a_thin_walls_tip_is_driven_at_the_turns_speed(outer_m, side,
+                                                                        distance_m):
+    """Scenario: at 3.5 m/s, the car follows the outer wall (left) or the dividing wall
+    (right) into a hairpin round the dividing wall's tip, a half turn on about the car's
+    tightest circle. The outer wall is straight ahead all the way round: the follower, which
+    slowed for the free way straight ahead, crawled round at the speed floor (0.3 m/s, 3.8
+    to 5.2 s past the tip); the window judges the arc the car takes. Outcome: no stop, never
+    slower than 1 m/s round the tip, and 8 m back down the other lane within 10 s."""
+    y0 = outer_m - distance_m if side == "left" else distance_m
+    run = drive(hairpin(outer_m), [-15.0, y0, 0.0], side, 3.5, distance_m, 10.0)
+    trace = run.result.trace
+    assert not run.result.collided
+    assert not run.reasons and run.phases == [Phase.DRIVE.value]
+    assert trace.speed_mps[trace.x_m > -1.5].min() >= 1.0
+    assert ((trace.y_m < 0.0) & (trace.x_m < -8.0)).any()
+
+
 def test_a_pocket_too_small_to_turn_in_is_backed_out_of():
     """Scenario: a dead-end corridor 1.4 m wide, narrower than the car's U-turn (about 2.3 m
     with its cushions), followed on the right at 0.5 m at 1.5 m/s. Outcome: the gate stops
     the car at the end; the recovery backs up and turns it round in legs, every one through
     the gate; no collision; the car drives out."""
-    walls = [[[-3.0, -0.7], [6.0, -0.7], [6.0, 0.7], [-3.0, 0.7]]]
+    walls = [[[-20.0, -0.7], [6.0, -0.7], [6.0, 0.7], [-20.0, 0.7]]]
     run = drive(walls, [0.0, 0.0, 0.0], "right", 1.5, 0.5, 30.0)
     assert not run.result.collided
     assert Phase.BACK.value in run.phases
     assert run.drove_to_the_end
     assert math.cos(run.result.end_pose[2]) < 0.0  # turned round, heading out
+
+
+def test_a_car_backing_out_of_a_recess_is_not_sent_back_in_by_its_own_reverse_speed(tmp_path):
+    """Scenario: the progress family's run 622 (seed 1): following the left wall at 1.75 m/s,
+    0.95 m, the car turns into a dead-end recess beside a corridor and is stopped; it backs
+    up. The window had judged the follower's wish by the car's speed, 0.4 m/s backwards as
+    if forwards: looking that far it found an arc into the recess open, the recovery took it
+    for the way on, and after four tries the car stopped `stuck` (15 m driven in 40 s).
+    Outcome: the window plans forward from a car still backing up as from one at rest; no
+    collision, no stuck stop, and the car drives on out of the recess (38 m)."""
+    config = parse_config(BASE)
+    outcome = run_progress_case(draw_progress_case(622, 1, config, tmp_path), config_table(config))
+    assert not outcome.collided
+    assert not outcome.stuck and not outcome.parked_for_good
+    assert outcome.travel_m > 30.0
 
 
 def test_a_passage_that_narrows_is_driven_through():

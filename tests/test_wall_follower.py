@@ -32,6 +32,12 @@ def follower(preset: str = "best", **sections: dict) -> WallFollower:
     return WallFollower(parse_config({"preset": preset, **sections}), STEERING)
 
 
+def without_the_window(**sections: dict) -> WallFollower:
+    """best's follower with the window off: its own speed limits (with the window on, they
+    are the window's, on the arc it hands on: tests/test_keep_going.py)."""
+    return follower("custom", window={"enabled": False}, **sections)
+
+
 # -- the fit -------------------------------------------------------------------------------------
 
 
@@ -353,25 +359,29 @@ def test_seed_speed_is_the_configured_speed():
     assert cmd.speed_mps == 2.0
 
 
-def test_best_slows_for_an_obstacle_ahead():
+def test_without_the_window_the_follower_slows_for_an_obstacle_ahead():
     # Free way 1.0 m ahead: v = sqrt(2 x 3.0 x (1.0 - 0.21 - 0.5)).
-    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+    cmd = without_the_window(drive={"speed_mps": 3.0}).step(
         points_of(world_scan([wall(0.5, 0.0), ((1.0, -0.1), (1.0, 0.1))])), 0.0, False)
     assert cmd.speed_mps == pytest.approx(math.sqrt(2 * 3.0 * 0.29), rel=1e-6)
 
 
+def test_with_the_window_the_follower_leaves_the_speed_to_it():
+    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+        points_of(world_scan([wall(0.5, 0.0), ((1.0, -0.1), (1.0, 0.1))])), 0.0, False)
+    assert cmd.speed_mps == 3.0
+
+
 def test_without_the_window_the_follower_slows_for_a_full_lock_turn():
-    # The wall 2 m away saturates the steering at +0.3135 rad: v = sqrt(3.0 x 0.325 / tan 0.3135)
-    # (with the window on, the window applies this limit to the arc it hands on:
-    # tests/test_keep_going.py).
-    cmd = follower("custom", drive={"speed_mps": 3.0}, window={"enabled": False}).step(
+    # The wall 2 m away saturates the steering at +0.3135 rad: v = sqrt(3.0 x 0.325 / tan 0.3135).
+    cmd = without_the_window(drive={"speed_mps": 3.0}).step(
         points_of(world_scan([wall(2.0, 0.0)])), 0.0, False)
     assert cmd.steering_rad == pytest.approx(0.3135)
     assert cmd.speed_mps == pytest.approx(math.sqrt(3.0 * 0.325 / math.tan(0.3135)), rel=1e-6)
 
 
-def test_best_speed_never_goes_below_the_minimum():
-    cmd = follower("best", drive={"speed_mps": 3.0}).step(
+def test_without_the_window_the_speed_never_goes_below_the_minimum():
+    cmd = without_the_window(drive={"speed_mps": 3.0}).step(
         points_of(world_scan([wall(0.5, 0.0), ((0.4, -0.1), (0.4, 0.1))])), 0.0, False)
     assert cmd.speed_mps == 0.3
 
@@ -527,7 +537,7 @@ def test_the_state_law_can_land_while_its_tightest_turn_out_reaches_the_line_par
     assert law.can_land(0.45, 0.0, 0.5) and law.can_land(0.45, 0.2, 0.5)  # never reaches it
 
 
-def test_best_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
+def test_the_follower_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
     # Heading 45 degrees at a left wall 0.8 m away (the wall crosses the heading 1.13 m ahead):
     # a car that can still turn out onto the line keeps 1.5 m/s; one 0.58 m away cannot, and
     # slows for the wall ahead as for any obstacle (to ~1.0 m/s); so does the PID, which plans no
@@ -535,7 +545,7 @@ def test_best_keeps_its_speed_toward_the_followed_wall_while_the_law_can_land():
     def speed(distance_m: float, law: str = "state") -> float:
         scan = points_of(world_scan([wall(distance_m, -math.radians(45.0)),
                                      wall(2.0, 0.0, left=False)]))
-        return follower("custom", drive={"speed_mps": 1.5}, steering={"law": law}).step(
+        return without_the_window(drive={"speed_mps": 1.5}, steering={"law": law}).step(
             scan, 0.0, False).speed_mps
 
     assert speed(0.8) == 1.5

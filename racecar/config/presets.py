@@ -162,7 +162,10 @@ TABLE: tuple[Row, ...] = (
     Row("speed.approach_decel_mps2",       3.0,       3.0,
         "half of the grip, as the turn limit: braking and turning at once stay inside the 6 "
         "m/s^2 friction circle (4.2). A quarter (1.5) slowed the car for every bend's outer wall "
-        "straight ahead: race tracks at 2 and 3.5 m/s, 0.8 m, 6 tracks, 0.76 -> 0.88 of cruise"),
+        "straight ahead: race tracks at 2 and 3.5 m/s, 0.8 m, 6 tracks, 0.76 -> 0.88 of cruise. "
+        "With the window on (best) unused, as the standoff and the band: the window limits the "
+        "speed to the clearance along the arc it hands on (Montreal's hairpin at 3.5 m/s: "
+        "crawled round at the floor, the outer wall straight ahead, 0.84 -> 0.93 of cruise)"),
     Row("speed.approach_standoff_m",       0.5,       0.5,    "room left ahead of the bumper"),
     Row("speed.followed_wall_band_m",      0.05,      0.05,
         "5x the lidar's noise: the followed wall is no obstacle while the state law can land"),

@@ -185,5 +185,6 @@ class Pipeline:
             if not self._shaping:
                 return wish
             wall = self._follower.last
+        # The window plans forward: a car still backing up has no forward speed yet.
         return self._window.shape(wish, self._points, scan.sensor_time_s,
-                                  None if measured is None else abs(measured), wall)
+                                  None if measured is None else max(measured, 0.0), wall)

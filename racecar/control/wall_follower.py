@@ -21,7 +21,9 @@ Owns the seed's algorithm (report §2.1) and our repairs to it, each switched by
   an arc the gate must refuse;
 - the speed: constant, or adapted to the turn and the free distance ahead (the followed wall
   is not in the way while the state law can still turn out onto the line before it); with the
-  dynamic window on, the turn's limit is the window's, on the arc it hands on;
+  dynamic window on, both limits are the window's, on the arc it hands on (the free distance
+  straight ahead says little of a car that is turning: in a hairpin the outer wall is always
+  just ahead, and the car crawled round at the speed floor on an arc clear for a metre);
 - a lost wall (no fit: the wall ended, the room opened out): the heading held at
   `lost_wall_speed_mps` for `lost_wall_m`, looking for the wall again, then a stop whose reason
   says how far it searched (0 m: the seed's stop at once). Only beams with a range are wall
@@ -87,8 +89,9 @@ class WallFollower:
                               config.car.rear_axle_m, config.pid.max_dt_s, config.car.front_m,
                               self._corridor_m)
                      if config.steering.law is SteeringLaw.STATE else None)
-        # With the window on, the turn limit is the window's, on the arc the car will take.
-        self._window_turns = config.window.enabled
+        # With the window on, the turn's and the free way's limits are the window's, on the
+        # arc the car will take.
+        self._window_speeds = config.window.enabled
         self._front_m = config.car.front_m
         self._rear_m = config.car.rear_m
         self._rear_axle_m = config.car.rear_axle_m
@@ -240,8 +243,8 @@ class WallFollower:
             toward_wall = self._law.update(distance, away, desired, speed, time_s)
             # The followed wall ahead is no obstacle to slow for while the law can still turn
             # out onto the line before it; the gate judges the path as ever.
-            landing = (wall if not second and self._law.can_land(distance, away, desired)
-                       else None)
+            landing = (wall if not (second or self._window_speeds)
+                       and self._law.can_land(distance, away, desired) else None)
         steering = self._side * toward_wall
         if self._wall.limit_turns and steering != 0.0:
             toward = math.copysign(1.0, steering)
@@ -304,11 +307,11 @@ class WallFollower:
         """
         cruise = self._drive.speed_mps
         cfg = self._speed
-        if not cfg.adaptive or cruise <= 0.0:
+        if not cfg.adaptive or cruise <= 0.0 or self._window_speeds:
             return cruise
         limit = cruise
         curvature = abs(math.tan(steering_rad)) / self._wheelbase_m
-        if curvature > 0.0 and not self._window_turns:
+        if curvature > 0.0:
             limit = min(limit, math.sqrt(cfg.max_lateral_accel_mps2 / curvature))
         self._refresh_masks(points)
         ahead = (np.abs(points.y) <= self._corridor_m) & self._forward_mask

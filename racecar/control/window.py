@@ -9,14 +9,18 @@ drive along it for the stopping distance at v, plus `horizon_s` x v, plus `margi
 car slows and turns before the gate would have to stop it.
 
 Per step, while the wish's own arc is clear for that horizon (the common case: one swept
-footprint test, as cheap as the gate's), the wish passes, its steering slewed. Otherwise every
-candidate arc (`arcs` across the steering range, and the wish's) gets the distance it is clear
-for (`racecar.control.arcs`) and the speed that distance and its curvature allow; of those
-keeping at least `keep_speed_fraction` of the fastest one's speed, the one nearest the wish's
-steering wins. Nothing admissible even at a crawl: the wish goes to the gate unchanged, which
-stops the car, and the recovery (`racecar.control.recovery`) takes it from there. Whatever the
-arc, the speed keeps `[speed] max_lateral_accel_mps2` on it: the turn's limit is the window's,
-on the arc the car will drive (the follower leaves it out of its wish when the window is on).
+footprint test, as cheap as the gate's), the wish passes, its steering slewed; a car speeding
+up, whose wished speed needs more than was found clear, gets no more than the arc's clearance
+allows. Otherwise every candidate arc (`arcs` across the steering range, and the wish's) gets
+the distance it is clear for (`racecar.control.arcs`) and the speed that distance and its
+curvature allow; of those keeping at least `keep_speed_fraction` of the fastest one's speed,
+the one nearest the wish's steering wins. Nothing admissible even at a crawl: a crawl
+(`[speed] min_speed_mps`) on it goes to the gate, which stops the car if need be, and the
+recovery (`racecar.control.recovery`) takes it from there. Whatever the arc, the speed keeps
+`[speed] max_lateral_accel_mps2` on it. Both speed limits are the window's, on the arc the car
+will drive: the follower leaves its turn limit and its limit for the free way straight ahead
+out of its wish when the window is on (in a hairpin the outer wall is straight ahead all the
+way round, and the car had crawled round at the speed floor on an arc clear for a metre).
 
 It shapes the follower's wish only, never a teleop command or the straight runs of the seed's
 safety tables (the pipeline does not call it for those). The steering it asks for never moves
@@ -64,6 +68,7 @@ class Window:
         self._arcs = np.linspace(self._lo, self._hi, self._cfg.arcs)
         self._wheelbase_m = config.car.wheelbase_m
         self._lateral_mps2 = config.speed.max_lateral_accel_mps2
+        self._crawl_mps = config.speed.min_speed_mps
         self._reaction_s = reaction_time_s(config.safety)
         self._steering: float | None = None  # the steering last asked for
         self._time_s: float | None = None
@@ -115,16 +120,35 @@ class Window:
         speed = wish.speed_mps if measured_mps is None else min(wish.speed_mps, measured_mps)
         look = self.look_m(speed)
         box = self._box
-        if (not swept_mask(points.x, points.y, box, wished, look).any()
-                or self._straightens_clear(points, wished, wish.speed_mps, look)
+        if not swept_mask(points.x, points.y, box, wished, look).any():
+            steering = self._steer(wished, time_s)
+            asked = self._turn_speed(wish.speed_mps, wished, steering)
+            return DriveCommand(self._clearance_speed(points, wished, asked, look,
+                                                      self.look_m(asked)), steering)
+        if (self._straightens_clear(points, wished, wish.speed_mps, look)
                 or self._clear_but_the_wall(points, wished, self.horizon_m(speed), look, wall)):
             steering = self._steer(wished, time_s)
             return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
         target, speed = self._search(points, box, wished, wish.speed_mps, look)
         steering = self._steer(target, time_s)
-        if speed <= 0.0:  # nothing admissible, even at a crawl: the gate will stop the car
-            return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
+        if speed <= 0.0:
+            # Nothing admissible with the window's margins, even at a crawl: a crawl on it is
+            # the gate's to judge (its own box, its stop at that speed); it stops the car if
+            # need be, and the recovery takes it from there.
+            return DriveCommand(min(wish.speed_mps, self._crawl_mps), steering)
         return DriveCommand(self._turn_speed(speed, target, steering), steering)
+
+    def _clearance_speed(self, points: ScanPoints, steering: float, speed: float,
+                         checked_m: float, limit_m: float) -> float:
+        """`speed`, no faster than the clearance along the arc of `steering` (looked for up to
+        `limit_m`) allows, where its horizon reaches past the `checked_m` already found clear
+        (a car speeding up: the window looks as far as the speed the car has needs). The
+        follower leaves the free way ahead to the window, which alone knows the arc the car
+        will take."""
+        if self.horizon_m(speed) <= checked_m:
+            return speed
+        clear = arc_clearance_m(points.x, points.y, self._box, np.array([steering]), limit_m)[0]
+        return min(speed, float(self.speeds_for(clear)))
 
     def _turn_speed(self, speed: float, target: float, steering: float) -> float:
         """`speed`, no faster than `[speed] max_lateral_accel_mps2` allows on the arc the car

@@ -194,15 +194,26 @@ def draw_progress_cases(count: int, seed: int, config: Config, worlds: Path | No
         return [_map_case(i, maps[i % len(maps)], _rng(seed, 1, i), config) for i in range(count)]
     if worlds is None:
         raise ConfigError("the progress family needs a folder to write its worlds into")
-    worlds.mkdir(parents=True, exist_ok=True)
     cases: list[ProgressCase] = []
     drawn: tuple[int, DrawnWorld, Path] | None = None
     for i in range(count):
         w = i // RUNS_PER_WORLD
         if drawn is None or drawn[0] != w:
-            kind = WORLD_KINDS[w % len(WORLD_KINDS)]
-            world = draw_world(kind, _rng(seed, 0, w))
-            path = world.save((worlds / f"seed{seed}-world{w}-{kind}.yaml").resolve())
-            drawn = (w, world, path)
+            drawn = (w, *_drawn_world(seed, w, worlds))
         cases.append(_world_case(i, drawn[1], drawn[2], _rng(seed, 1, i), config))
     return cases
+
+
+def draw_progress_case(index: int, seed: int, config: Config, worlds: Path) -> ProgressCase:
+    """The progress case `index` of `seed` on drawn worlds, alone (its world written into
+    `worlds`): the same as `draw_progress_cases(index + 1, ...)[index]`."""
+    world, path = _drawn_world(seed, index // RUNS_PER_WORLD, worlds)
+    return _world_case(index, world, path, _rng(seed, 1, index), config)
+
+
+def _drawn_world(seed: int, w: int, worlds: Path) -> tuple[DrawnWorld, Path]:
+    """World `w` of `seed`, drawn and written into `worlds` (created if need be)."""
+    worlds.mkdir(parents=True, exist_ok=True)
+    kind = WORLD_KINDS[w % len(WORLD_KINDS)]
+    world = draw_world(kind, _rng(seed, 0, w))
+    return world, world.save((worlds / f"seed{seed}-world{w}-{kind}.yaml").resolve())
