@@ -218,6 +218,8 @@ def test_link_reports_stale_then_resumed() -> None:
         vesc = EmulatedVesc()
         rec = Recorder()
         async with PtyPort(vesc) as port, running(rec.link(port.path)) as link:
+            # Telemetry flowing first: a stalled VM may not have had a reply in yet.
+            await until(lambda: bool(rec.telemetry))
             vesc.inject(Fault.SILENT)
             silenced = time.monotonic()
             await until(lambda: link.state == LinkState.STALE)
