@@ -243,8 +243,8 @@ class WallFollower:
             toward_wall = self._law.update(distance, away, desired, speed, time_s)
             # The followed wall ahead is no obstacle to slow for while the law can still turn
             # out onto the line before it; the gate judges the path as ever.
-            landing = (wall if not (second or self._window_speeds)
-                       and self._law.can_land(distance, away, desired) else None)
+            landing = (wall if not second and self._law.can_land(distance, away, desired)
+                       else None)
         steering = self._side * toward_wall
         if self._wall.limit_turns and steering != 0.0:
             toward = math.copysign(1.0, steering)

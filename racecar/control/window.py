@@ -123,8 +123,7 @@ class Window:
         if not swept_mask(points.x, points.y, box, wished, look).any():
             steering = self._steer(wished, time_s)
             asked = self._turn_speed(wish.speed_mps, wished, steering)
-            return DriveCommand(self._clearance_speed(points, wished, asked, look,
-                                                      self.look_m(asked)), steering)
+            return DriveCommand(self._clearance_speed(points, wished, asked, look), steering)
         if (self._straightens_clear(points, wished, wish.speed_mps, look)
                 or self._clear_but_the_wall(points, wished, self.horizon_m(speed), look, wall)):
             steering = self._steer(wished, time_s)
@@ -139,15 +138,16 @@ class Window:
         return DriveCommand(self._turn_speed(speed, target, steering), steering)
 
     def _clearance_speed(self, points: ScanPoints, steering: float, speed: float,
-                         checked_m: float, limit_m: float) -> float:
-        """`speed`, no faster than the clearance along the arc of `steering` (looked for up to
-        `limit_m`) allows, where its horizon reaches past the `checked_m` already found clear
-        (a car speeding up: the window looks as far as the speed the car has needs). The
-        follower leaves the free way ahead to the window, which alone knows the arc the car
-        will take."""
+                         checked_m: float) -> float:
+        """`speed`, no faster than the clearance along the arc of `steering` (looked for as
+        far as `speed` looks) allows, where its horizon reaches past the `checked_m` already
+        found clear (a car speeding up: the window looks as far as the speed the car has
+        needs). The follower leaves the free way ahead to the window, which alone knows the arc
+        the car will take."""
         if self.horizon_m(speed) <= checked_m:
             return speed
-        clear = arc_clearance_m(points.x, points.y, self._box, np.array([steering]), limit_m)[0]
+        clear = arc_clearance_m(points.x, points.y, self._box, np.array([steering]),
+                                self.look_m(speed))[0]
         return min(speed, float(self.speeds_for(clear)))
 
     def _turn_speed(self, speed: float, target: float, steering: float) -> float:
