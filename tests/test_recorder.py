@@ -131,7 +131,8 @@ def test_a_synthetic_run_reads_back_with_its_channels_schemas_and_messages(tmp_p
     assert stop["verdict"] == {"reason": "path", "assumed_speed_mps": 1.0,
                                "stopping_distance_m": 0.36, "latched": True, "front_m": None,
                                "left_m": None, "right_m": None, "path_hits": 3,
-                               "steering_rad": 0.0, "swept_m": 0.0, "speed_cap_mps": None}
+                               "steering_rad": 0.0, "swept_m": 0.0, "speed_cap_mps": None,
+                               "lone_points": 0}
     assert not commands[99]["stop"] and commands[99]["latency_s"] == 0.002
     assert commands[99]["desired"]["speed_mps"] == 1.0
     (config,) = [m for t, _, m in msgs if t == "/config"]

@@ -237,9 +237,9 @@ def test_swept_mask_agrees_with_brute_force(x, y, steering, distance):
         assert not hit
 
 
-# Best's footprint gate without its two relaxations: the commanded steering held until the car
-# is at rest, and the cushions fixed (the gate before issue #7's sweep).
-SINGLE_ARC = {"straight_escape": False, "cushion_no_closer": False}
+# Best's footprint gate without its relaxations: the commanded steering held until the car is at
+# rest, the cushions fixed, every point a stop at once (the gate before issue #7's sweep).
+SINGLE_ARC = {"straight_escape": False, "cushion_no_closer": False, "confirm_lone_point": False}
 
 
 @settings(max_examples=60, deadline=None)
@@ -330,7 +330,8 @@ def test_best_moves_only_with_a_clear_way_to_stop(data, speed, steering, measure
     ranges = np.array(data.draw(st.lists(st.floats(0.05, 3.0), min_size=angles.size,
                                          max_size=angles.size)))
     scan = make_scan(angles, ranges)
-    g = gate("custom", safety={"min_valid_fraction": 0.0})  # best, any coverage
+    # Best, any coverage; a lone point's stop is never put off (its own test below).
+    g = gate("custom", safety={"min_valid_fraction": 0.0, "confirm_lone_point": False})
     tele = None if measured is None else telemetry(measured, 0.0)
     points = ScanPoints()  # one, as the pipeline's: the gate caches its masks by its version
     if moving:  # a command let through first: the car is under way
@@ -435,6 +436,111 @@ def test_best_moves_off_a_wall_inside_its_cushion_but_never_closer():
     near = points_of(world_scan([ahead(0.26)]))
     assert all(g.check(DriveCommand(1.0, 0.0), near, telemetry(0.0, i * 0.025),
                        i * 0.025).reason == StopReason.PATH for i in range(40))
+
+
+# -- a lone point ----------------------------------------------------------------------------------
+
+# Progress run 1392: a car at 3.5 m/s turning right (-0.18 rad) round the tip of a thin wall
+# 0.34 m to its right; one beam of 2.6 cm noise read 0.245 m where its neighbours read 0.34: a
+# point in the 0.09 m side cushion, 0.10 m off the bare car, that no other beam joined, and the
+# turn swept the cushion deeper over it. The gate stopped the car for it.
+BESIDE = [((-5.0, -0.34), (0.02, -0.34)), FAR_WALL]
+ROUND = DriveCommand(3.5, -0.18)
+SPIKE_DEG, SPIKE_M = -96.0, 0.245
+
+
+def spiked(segments, angle_deg: float = SPIKE_DEG, range_m: float = SPIKE_M,
+           beams: int = 1) -> ScanPoints:
+    """The scan of `segments` with `beams` beams from the one nearest `angle_deg` reading
+    `range_m`: a noise spike (one beam) or a small thing seen by several."""
+    scan = world_scan(segments)
+    i = int(np.argmin(np.abs(scan.angles_rad - math.radians(angle_deg))))
+    ranges, kinds = scan.ranges_m.copy(), scan.beams.copy()
+    ranges[i:i + beams], kinds[i:i + beams] = range_m, Beam.RANGE
+    return points_of(Scan(ranges, scan.angles_rad, kinds, 0.0, 0.0, 0,
+                          detection_range_m=scan.detection_range_m))
+
+
+def under_way(go: DriveCommand = ROUND, **safety) -> Gate:
+    """Best's gate (with `safety` changed) that has let `go` through once beside BESIDE."""
+    g = gate("custom", safety=safety)
+    assert g.check(go, points_of(world_scan(BESIDE)), None, 0.0).reason == StopReason.NONE
+    return g
+
+
+def test_a_noise_spike_beside_a_car_at_speed_stops_it_only_if_the_next_scan_sees_it_too():
+    go = ROUND
+    assert under_way(confirm_lone_point=False).check(go, spiked(BESIDE), None,
+                                                     0.025).reason == StopReason.PATH
+    g = under_way()
+    assert g.check(go, spiked(BESIDE), None, 0.025) == go  # put off
+    assert g.last.lone_points == 1  # and counted, for the logs
+    assert g.check(go, spiked(BESIDE), None, 0.05).reason == StopReason.PATH  # confirmed
+    assert g.last.lone_points == 0
+    # Seen on every other scan only: the second sighting stops the car.
+    g = under_way()
+    clean = points_of(world_scan(BESIDE))
+    assert [g.check(go, scan, None, 0.025 * (i + 1)).reason for i, scan in enumerate(
+        (spiked(BESIDE), clean, spiked(BESIDE)))] == [StopReason.NONE] * 2 + [StopReason.PATH]
+    # Spikes three scans apart are each put off.
+    g = under_way()
+    scans = [spiked(BESIDE), clean, clean] * 3
+    assert all(g.check(go, scan, None, 0.025 * (i + 1)) == go for i, scan in enumerate(scans))
+
+
+def test_what_two_beams_see_or_the_bare_car_would_meet_stops_the_car_at_once():
+    go = ROUND
+    assert under_way().check(go, spiked(BESIDE, beams=2), None, 0.025).reason == StopReason.PATH
+    # Driving straight, one beam ahead inside the stopping distance (1.43 m at 3.5 m/s): a pole.
+    straight = DriveCommand(3.5, 0.0)
+    assert under_way(straight).check(straight, spiked(BESIDE, 0.0, 1.2), None,
+                                     0.025).reason == StopReason.PATH
+    # Ahead, in the front cushion only, where the bare car would not meet it even a scan
+    # later (at 1 m/s: 0.42 m ahead of the lidar, the cushioned path 0.46 m): ahead is what
+    # the car drives into, stopped for the scan it is first seen, as Tables II and III measure.
+    slow = DriveCommand(1.0, 0.0)
+    assert under_way(slow).check(slow, spiked(BESIDE, 0.0, 0.44), None, 0.025).reason == \
+        StopReason.PATH
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), speed=st.floats(0.3, 4.0), steering=st.floats(-0.4, 0.4))
+def test_a_put_off_stop_never_lets_the_bare_car_meet_a_point_and_the_next_scan_decides(
+        data, speed, steering):
+    """A moving car, any scan of a few points: with `confirm_lone_point` the gate stops
+    whenever the bare car would meet a point on every way to brake; and the same scan a second
+    time is judged as the gate without the rule judges it."""
+    angles = np.sort(np.array(data.draw(st.lists(st.floats(-2.3, 2.3), min_size=1, max_size=12,
+                                                 unique=True))))
+    ranges = np.array(data.draw(st.lists(st.floats(0.05, 3.0), min_size=angles.size,
+                                         max_size=angles.size)))
+    scan = make_scan(angles, ranges)
+    go = DriveCommand(speed, steering)
+
+    def moving(**safety) -> tuple[Gate, ScanPoints]:
+        g = gate("custom", safety={"min_valid_fraction": 0.0, **safety})
+        points = ScanPoints()
+        points.update(world_scan([FAR_WALL]))
+        assert g.check(go, points, None, 0.0).reason == StopReason.NONE
+        points.update(scan)
+        return g, points
+
+    g, points = moving()
+    cmd = g.check(go, points, None, 0.025)
+    stop = stopping_distance_m(speed, parse_config({}).safety)
+    clipped = min(max(steering, STEERING[0]), STEERING[1])
+    reaction = min(stop, speed * (0.06 + abs(clipped) / 3.2))
+    x, y = ranges * np.cos(angles), ranges * np.sin(angles)
+    arc = any(brute_force_swept(px, py, BARE_CAR, clipped, stop, 0.003)
+              for px, py in zip(x, y, strict=True))
+    escape = clipped == 0.0 or any(
+        brute_force_escape(px, py, BARE_CAR, clipped, reaction, stop - 0.06 * speed, 0.003)
+        for px, py in zip(x, y, strict=True))
+    if arc and escape:
+        assert cmd.speed_mps == 0.0 and cmd.brake
+    without, same = moving(confirm_lone_point=False)
+    assert g.check(go, points, None, 0.05).reason == without.check(go, same, None, 0.05).reason
+
 
 
 @settings(max_examples=60, deadline=None)

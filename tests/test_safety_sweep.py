@@ -94,7 +94,8 @@ ISSUE_7 = (167, 498, 1037, 1508, 1159)
 # The steering noise of 167 and 498 was the PID's: the state law steers them with less, and even
 # this gate lets them pass, so the control steers with the PID, as when the cases were picked.
 SINGLE_ARC = {"preset": "custom", "steering": {"law": "pid"},
-              "safety": {"straight_escape": False, "cushion_no_closer": False}}
+              "safety": {"straight_escape": False, "cushion_no_closer": False,
+                         "confirm_lone_point": False}}
 
 
 def test_best_does_not_stop_where_nothing_is_in_the_way():
@@ -103,7 +104,7 @@ def test_best_does_not_stop_where_nothing_is_in_the_way():
     best = sweep.run_cases(cases, {"preset": "best"}, workers=1)
     assert [o.safety_stops for o in best] == [0] * len(cases)
     assert not any(o.collided for o in best)
-    # The gate without the straight escape and the no-closer cushions stops in every one: the
-    # cases still test what they were picked for.
+    # The gate without the straight escape, the no-closer cushions and the lone point's wait
+    # stops in every one: the cases still test what they were picked for.
     single = sweep.run_cases(cases, SINGLE_ARC, workers=1)
     assert all(o.safety_stops > 0 for o in single), [(o.index, o.safety_stops) for o in single]

@@ -138,6 +138,13 @@ TABLE: tuple[Row, ...] = (
         "its 0.084-0.092 m side cushion, which any path hits: held, 3 of 5 for good. Now it may "
         "move where it gets no closer (at rest: than the deepest point; moving: no point deeper, "
         "none in): false stops 5 -> 0, near-miss stops 45 -> 23; Tables I-III unchanged"),
+    Row("safety.confirm_lone_point",       False,     True,
+        "at 3.5 m/s round a thin wall's tip, one beam of 2.6 cm noise read 0.1 m nearer than "
+        "both neighbours, in the side cushion: a stop nothing called for (progress run 1392). "
+        "A lone point beside the car now waits for one of the next two scans, never one "
+        "ahead or one the bare car would meet a scan later: progress false stops 1 -> 0 "
+        "(--seed 1, 2000 runs, 8 runs with fewer stops, the rest identical); Tables I-III "
+        "identical (tried on points ahead too, Table II's end distances fell up to 2.3 cm)"),
     # -- the report's numbers, kept by both (best uses the cones only if method = cones) ----------
     Row("pid.kd",                          0.03,      0.03,   "report §2.1.3"),
     Row("pid.assumed_dt_s",                0.025,     0.025,  "unstated: one scan at 40 Hz"),

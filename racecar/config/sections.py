@@ -256,6 +256,10 @@ class SafetyConfig:
     rest_noise_m: float = param(0.03, lo=0.0, hi=0.1,
                                 doc="no closer, starting from rest (not held): at the sides "
                                     "each point counts this much nearer (the range noise)")
+    confirm_lone_point: bool = param(True, doc="footprint, moving: a point beside the car in "
+                                               "the cushions that neither neighbouring "
+                                               "beam's point joins stops it only if a next "
+                                               "scan sees something in the way too")
 
 
 @dataclass(frozen=True, slots=True)

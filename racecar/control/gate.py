@@ -23,6 +23,11 @@ Owns the seed's safety controller (report §2.2) and our repairs, each switched 
   path hits it, or relaxed so the car may move where it gets no closer (at rest: nothing
   closer than the deepest point; moving: no point deeper, none newly in); the bare car always
   stays clear;
+- a lone point (`confirm_lone_point`): a moving car not held is stopped by a single point
+  beside it (between its bumpers) in its swept cushions that neither neighbouring beam's point
+  joins there (a range-noise spike off a wall beside it) only when one of the next `LONE_POINT_SCANS` scans finds something
+  in the way too; never by one the bare car would meet within the stopping distance and one
+  more scan's travel, so waiting a scan still stops it short;
 - the latch: once stopped, held until the test, with `release_margin_m` more clearance (for
   the footprint, that much more free path along the arc), has passed for `release_clear_s`;
 - the beams without a range (`ScanPoints`' classes): a beam too near is an obstacle at the
@@ -73,6 +78,10 @@ _FORWARD_HALF_ANGLE_RAD = 0.5 * math.pi
 # Where a beam too near is taken to be: the least minimum range (DMIN) of the models the driver
 # knows (UST-10LX and URG-04LX 20 mm, UTM-30LX 23 mm); nearer is the safer guess.
 TOO_NEAR_RANGE_M = 0.02
+# A lone point's stop is put off only if none was in this many scans before: any of the next
+# ones that finds something in the way stops the car (one scan to confirm the point, and one
+# more for a thing seen on every other scan only).
+LONE_POINT_SCANS = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,7 +92,8 @@ class GateVerdict:
     `path_hits` is 0 for the cones method. `steering_rad` and `swept_m` are the path tested:
     the commanded arc's steering and its length (the stopping distance, plus the release
     margin while latched); `speed_cap_mps` is the cap that kept the stopping region inside the
-    detection range (inf: none).
+    detection range (inf: none); `lone_points` the points beside the car whose stop was put off
+    for the next scans to confirm (`confirm_lone_point`).
     """
 
     reason: StopReason
@@ -97,6 +107,7 @@ class GateVerdict:
     steering_rad: float = 0.0
     swept_m: float = 0.0
     speed_cap_mps: float = math.inf
+    lone_points: int = 0
 
 
 class Gate:
@@ -139,6 +150,10 @@ class Gate:
         self._leaving = False
         self._rest_box: Footprint | None = None  # the relaxed box the car started from
         self._relaxed = False
+        # Forward tests since a lone point's stop was last put off (`_unconfirmed`), and how
+        # many points this step's test put off.
+        self._since_lone = LONE_POINT_SCANS + 1
+        self._put_off = 0
         self.last = GateVerdict(StopReason.NONE, 0.0, 0.0, False)
 
     @property
@@ -209,7 +224,18 @@ class Gate:
         x, y = self._obstacle_points(points)
         self._escape_rad, self._relaxed = steering_rad, False
         arc = (steering_rad, stop_m + extra_m, None)
-        hits = int(np.count_nonzero(self._swept(x, y, self._box, arc)))
+        swept = self._swept(x, y, self._box, arc)
+        hits = int(np.count_nonzero(swept))
+        self._since_lone = min(self._since_lone + 1, LONE_POINT_SCANS + 1)
+        if hits and cfg.confirm_lone_point and self._since_lone > LONE_POINT_SCANS and not (
+                self._at_rest or self._leaving):
+            lone = self._unconfirmed(x, y, swept, steering_rad, speed_mps)
+            if lone.any():
+                # Put off: this test goes on without them; the next ones stop for anything.
+                self._since_lone = 0
+                x, y = np.where(lone, np.nan, x), np.where(lone, np.nan, y)
+                self._put_off = int(np.count_nonzero(lone))
+                hits -= self._put_off
         if not hits:
             return 0
         depth, box = None, None
@@ -246,6 +272,34 @@ class Gate:
                 self._escape_rad = 0.0
                 return 0
         return hits
+
+    def _unconfirmed(self, x: np.ndarray, y: np.ndarray, swept: np.ndarray,
+                     steering_rad: float, speed_mps: float) -> np.ndarray:
+        """The points of `swept` (those in the way) beside the car that neither neighbouring
+        beam's point joins in it and that the bare car would not meet over one more scan's
+        travel and the stopping distance from the speed it may then have, along the commanded
+        arc or the straight escape: the ones whose stop may wait for the next scan."""
+        joined = np.zeros_like(swept)
+        joined[1:] |= swept[:-1]
+        joined[:-1] |= swept[1:]
+        # Beside the car only (between its bumpers): what lies ahead is what it drives into,
+        # stopped for the scan it is first seen (Tables II and III measure that stop).
+        car = self._car
+        lone = swept & ~joined & (x >= -car.rear_m) & (x <= car.front_m)
+        if not lone.any():
+            return lone
+        cfg = self._cfg
+        travel_m = speed_mps * cfg.scan_period_s
+        faster = speed_mps + cfg.max_accel_mps2 * cfg.scan_period_s
+        stop_m = stopping_distance_m(faster, cfg)
+        which = lone.nonzero()[0]
+        lx, ly = x[which], y[which]
+        met = self._swept(lx, ly, self._car, (steering_rad, travel_m + stop_m, None))
+        if cfg.straight_escape and steering_rad != 0.0:
+            steer, reaction_m, braking_m = self._escape_path(steering_rad, faster, stop_m, 0.0)
+            met |= self._swept(lx, ly, self._car, (steer, travel_m + reaction_m, braking_m))
+        lone[which[met]] = False
+        return lone
 
     def _noise_depth(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Each point's depth in the cushions, those at the sides counted `rest_noise_m`
@@ -464,6 +518,7 @@ class Gate:
         stop_m = stopping_distance_m(speed, self._cfg)
         latched = self._latched
         extra_m = self._cfg.release_margin_m if latched else 0.0
+        self._put_off = 0
         if wanted > 0.0:
             tested, front, left, right, hits = self._test(points, steering, speed, stop_m,
                                                           extra_m)
@@ -471,7 +526,7 @@ class Gate:
         else:  # nothing proves even the shortest stop free: not an obstacle, so not latched
             reason, front, left, right, hits = StopReason.DETECTION_RANGE, *(math.nan,) * 3, 0
         self.last = GateVerdict(reason, speed, stop_m, self._latched, front, left, right, hits,
-                                steering, stop_m + extra_m, cap)
+                                steering, stop_m + extra_m, cap, self._put_off)
         if reason is not StopReason.NONE:
             # A stop brakes along the path the last command let through was judged on.
             brake = self._brake_steering_rad if self._escapes else None

@@ -99,7 +99,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "racecar.GateVerdict", "racecar.control.gate.GateVerdict", reason=_STR,
             assumed_speed_mps=_NUM, stopping_distance_m=_NUM, latched=_BOOL,
             front_m=_NUM_OR_NULL, left_m=_NUM_OR_NULL, right_m=_NUM_OR_NULL, path_hits=_INT,
-            steering_rad=_NUM, swept_m=_NUM, speed_cap_mps=_NUM_OR_NULL)]}),
+            steering_rad=_NUM, swept_m=_NUM, speed_cap_mps=_NUM_OR_NULL,
+            lone_points=_INT)]}),
     "racecar.WallEstimate": _object(
         "racecar.WallEstimate", "The fitted wall in the lidar frame", time_s=_NUM,
         distance_m=_NUM, angle_rad=_NUM, ahead_m=_NUM, corner=_BOOL, points=_INT),
@@ -208,7 +209,8 @@ def encode(topic: str, t: float, payload: tuple[Any, ...]) -> dict[str, Any]:
             "front_m": _finite(verdict.front_m), "left_m": _finite(verdict.left_m),
             "right_m": _finite(verdict.right_m), "path_hits": verdict.path_hits,
             "steering_rad": verdict.steering_rad, "swept_m": verdict.swept_m,
-            "speed_cap_mps": _finite(verdict.speed_cap_mps)}
+            "speed_cap_mps": _finite(verdict.speed_cap_mps),
+            "lone_points": verdict.lone_points}
         return {"time_s": t, "command": _cmd(cmd), "stop": is_stop(cmd),
                 "desired": None if desired is None else _cmd(desired),
                 "latency_s": latency_s, "verdict": v}
