@@ -8,10 +8,10 @@ time: an arc is admissible at speed v when the gate's own footprint (cushions in
 drive along it for the stopping distance at v, plus `horizon_s` x v, plus `margin_m`, so the
 car slows and turns before the gate would have to stop it.
 
-Per step, while the wish's own arc is clear for that horizon (the common case: one swept
-footprint test, as cheap as the gate's), the wish passes, its steering slewed; a car speeding
-up, whose wished speed needs more than was found clear, gets no more than the arc's clearance
-allows. Otherwise every candidate arc (`arcs` across the steering range, and the wish's) gets
+Per step, while the wish's own arc is clear as far as the wished speed looks (the common case:
+one swept footprint test, as cheap as the gate's), the wish passes, its steering slewed; a car
+speeding up, whose arc is clear only as far as the speed it has looks, gets no more than the
+arc's clearance allows. Otherwise every candidate arc (`arcs` across the steering range, and the wish's) gets
 the distance it is clear for (`racecar.control.arcs`) and the speed that distance and its
 curvature allow; of those keeping at least `keep_speed_fraction` of the fastest one's speed,
 the one nearest the wish's steering wins. Nothing admissible even at a crawl: a crawl
@@ -120,7 +120,15 @@ class Window:
         speed = wish.speed_mps if measured_mps is None else min(wish.speed_mps, measured_mps)
         look = self.look_m(speed)
         box = self._box
-        if not swept_mask(points.x, points.y, box, wished, look).any():
+        # Clear as far as the wished speed looks (the common case, one test; for a car at that
+        # speed the same as the next test): the wish passes, its steering slewed.
+        wished_look = look if speed == wish.speed_mps else self.look_m(wish.speed_mps)
+        if not swept_mask(points.x, points.y, box, wished, wished_look).any():
+            steering = self._steer(wished, time_s)
+            return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
+        if wished_look > look and not swept_mask(points.x, points.y, box, wished, look).any():
+            # A car speeding up, clear as far as its own speed looks: no faster than the
+            # arc's clearance allows.
             steering = self._steer(wished, time_s)
             asked = self._turn_speed(wish.speed_mps, wished, steering)
             return DriveCommand(self._clearance_speed(points, wished, asked, look), steering)
