@@ -25,9 +25,10 @@ Owns the seed's safety controller (report §2.2) and our repairs, each switched 
   stays clear;
 - a lone point (`confirm_lone_point`): a moving car not held is stopped by a single point
   beside it (between its bumpers) in its swept cushions that neither neighbouring beam's point
-  joins there (a range-noise spike off a wall beside it) only when one of the next `LONE_POINT_SCANS` scans finds something
-  in the way too; never by one the bare car would meet within the stopping distance and one
-  more scan's travel, so waiting a scan still stops it short;
+  joins there (a range-noise spike off a wall beside it) only when one of the next
+  `LONE_POINT_SCANS` scans finds something in the way too; a point ahead, or one the bare car
+  would meet within the stopping distance and one more scan's travel, stops it at once, so
+  waiting a scan still stops it short;
 - the latch: once stopped, held until the test, with `release_margin_m` more clearance (for
   the footprint, that much more free path along the arc), has passed for `release_clear_s`;
 - the beams without a range (`ScanPoints`' classes): a beam too near is an obstacle at the
@@ -294,10 +295,10 @@ class Gate:
         stop_m = stopping_distance_m(faster, cfg)
         which = lone.nonzero()[0]
         lx, ly = x[which], y[which]
-        met = self._swept(lx, ly, self._car, (steering_rad, travel_m + stop_m, None))
+        met = self._swept(lx, ly, car, (steering_rad, travel_m + stop_m, None))
         if cfg.straight_escape and steering_rad != 0.0:
             steer, reaction_m, braking_m = self._escape_path(steering_rad, faster, stop_m, 0.0)
-            met |= self._swept(lx, ly, self._car, (steer, travel_m + reaction_m, braking_m))
+            met |= self._swept(lx, ly, car, (steer, travel_m + reaction_m, braking_m))
         lone[which[met]] = False
         return lone
 

@@ -11,16 +11,17 @@ car slows and turns before the gate would have to stop it.
 Per step, while the wish's own arc is clear as far as the wished speed looks (the common case:
 one swept footprint test, as cheap as the gate's), the wish passes, its steering slewed; a car
 speeding up, whose arc is clear only as far as the speed it has looks, gets no more than the
-arc's clearance allows. Otherwise every candidate arc (`arcs` across the steering range, and the wish's) gets
-the distance it is clear for (`racecar.control.arcs`) and the speed that distance and its
-curvature allow; of those keeping at least `keep_speed_fraction` of the fastest one's speed,
-the one nearest the wish's steering wins. Nothing admissible even at a crawl: a crawl
-(`[speed] min_speed_mps`) on it goes to the gate, which stops the car if need be, and the
-recovery (`racecar.control.recovery`) takes it from there. Whatever the arc, the speed keeps
-`[speed] max_lateral_accel_mps2` on it. Both speed limits are the window's, on the arc the car
-will drive: the follower leaves its turn limit and its limit for the free way straight ahead
-out of its wish when the window is on (in a hairpin the outer wall is straight ahead all the
-way round, and the car had crawled round at the speed floor on an arc clear for a metre).
+arc's clearance allows. Otherwise every candidate arc (`arcs` across the steering range, and
+the wish's) gets the distance it is clear for (`racecar.control.arcs`) and the speed that
+distance and its curvature allow; of those keeping at least `keep_speed_fraction` of the
+fastest one's speed, the one nearest the wish's steering wins. Nothing admissible even at a
+crawl: a crawl (`[speed] min_speed_mps`) on it goes to the gate, which stops the car if need
+be, and the recovery (`racecar.control.recovery`) takes it from there. Whatever the arc, the
+speed keeps `[speed] max_lateral_accel_mps2` on it. Both speed limits are the window's, on the
+arc the car will drive: the follower leaves its turn limit and its limit for the free way
+straight ahead out of its wish when the window is on (in a hairpin the outer wall is straight
+ahead all the way round, and the car had crawled round at the speed floor on an arc clear for a
+metre).
 
 It shapes the follower's wish only, never a teleop command or the straight runs of the seed's
 safety tables (the pipeline does not call it for those). The steering it asks for never moves
