@@ -122,17 +122,18 @@ class Window:
         look = self.look_m(speed)
         box = self._box
         # Clear as far as the wished speed looks (the common case, one test; for a car at that
-        # speed the same as the next test): the wish passes, its steering slewed.
+        # speed the same as the next test): the wish passes, its steering slewed. A car
+        # speeding up, clear only as far as its own speed looks: no faster than the arc's
+        # clearance allows.
         wished_look = look if speed == wish.speed_mps else self.look_m(wish.speed_mps)
-        if not swept_mask(points.x, points.y, box, wished, wished_look).any():
-            steering = self._steer(wished, time_s)
-            return DriveCommand(self._turn_speed(wish.speed_mps, wished, steering), steering)
-        if wished_look > look and not swept_mask(points.x, points.y, box, wished, look).any():
-            # A car speeding up, clear as far as its own speed looks: no faster than the
-            # arc's clearance allows.
+        clear_far = not swept_mask(points.x, points.y, box, wished, wished_look).any()
+        if clear_far or (wished_look > look
+                         and not swept_mask(points.x, points.y, box, wished, look).any()):
             steering = self._steer(wished, time_s)
             asked = self._turn_speed(wish.speed_mps, wished, steering)
-            return DriveCommand(self._clearance_speed(points, wished, asked, look), steering)
+            if not clear_far:
+                asked = self._clearance_speed(points, wished, asked, look)
+            return DriveCommand(asked, steering)
         if (self._straightens_clear(points, wished, wish.speed_mps, look)
                 or self._clear_but_the_wall(points, wished, self.horizon_m(speed), look, wall)):
             steering = self._steer(wished, time_s)
